@@ -1,0 +1,55 @@
+"""Shape and value checks used at the public boundary (private kernels trust their input)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from think3d.errors import InvalidInputError
+
+Dim = int | str
+
+
+def check_array(
+    name: str,
+    value: object,
+    shape: Sequence[Dim],
+    *,
+    dims: dict[str, int] | None = None,
+    finite: bool = True,
+    error: type[InvalidInputError] = InvalidInputError,
+) -> np.ndarray:
+    """Return ``value`` as an array after checking its shape and (optionally) finiteness.
+
+    Args:
+        name: the argument or field name used in the error message.
+        value: anything ``np.asarray`` accepts.
+        shape: expected shape; an ``int`` must match exactly, a ``str`` names a dimension whose
+            size is bound on first sight and must agree across calls that share ``dims``.
+        dims: named dimension sizes seen so far; updated in place.
+        finite: reject NaN and infinity (floating arrays only).
+        error: the exception type to raise (a subclass of :class:`InvalidInputError`).
+
+    Raises:
+        InvalidInputError: naming ``name``, the expected and the actual shape.
+    """
+    array = np.asarray(value)
+    expected = "(" + ", ".join(str(d) for d in shape) + ")"
+    if array.ndim != len(shape):
+        raise error(f"{name}: expected shape {expected}, got {tuple(array.shape)}")
+    bound = dims if dims is not None else {}
+    for axis, (want, got) in enumerate(zip(shape, array.shape, strict=True)):
+        if isinstance(want, int):
+            if want != got:
+                raise error(f"{name}: expected shape {expected}, got {tuple(array.shape)}")
+            continue
+        if want in bound and bound[want] != got:
+            raise error(
+                f"{name}: dimension {axis} ({want}) is {got}, but {want}={bound[want]} elsewhere"
+            )
+        bound[want] = got
+    if finite and array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+        bad = int(np.count_nonzero(~np.isfinite(array)))
+        raise error(f"{name}: {bad} value(s) are NaN or infinite")
+    return array

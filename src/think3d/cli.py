@@ -1,0 +1,212 @@
+"""The ``think3d`` command.
+
+Every command prints progress and results through rich; an error is one line saying what is
+wrong and how to fix it (exit code 2), never a traceback. ``THINK3D_DEBUG=1`` shows tracebacks.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from think3d.errors import Think3DError
+from think3d.geometry import ViewMode, ViewOptions
+from think3d.images import save_image
+from think3d.render import RenderOptions, render_view
+from think3d.scene import load_scene
+from think3d.threads import default_threads, limit_threads
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="think3d",
+    help="Think with space: reconstruct scenes, render novel views, reason over them.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(stderr=True)
+output = Console()
+
+SceneArgument = Annotated[Path, typer.Argument(help="A scene .npz (see `think3d demo-scene`).")]
+
+
+@app.callback()
+def _configure(
+    threads: Annotated[
+        int | None,
+        typer.Option(help="CPU threads for BLAS and numba (default: THINK3D_THREADS or 1)."),
+    ] = None,
+) -> None:
+    limit_threads(threads if threads is not None else default_threads())
+
+
+@app.command()
+def render(
+    scene_path: SceneArgument,
+    output_path: Annotated[
+        Path, typer.Option("--output", "-o", help="Image to write (.png/.jpg).")
+    ],
+    camera: Annotated[int, typer.Option(help="Anchor camera, numbered from 1.")] = 1,
+    mode: Annotated[
+        str, typer.Option(help="'global' (orbit the scene) or 'ego' (turn).")
+    ] = "global",
+    azimuth: Annotated[float, typer.Option(help="Degrees in [-180, 180]; > 0: right.")] = 0.0,
+    elevation: Annotated[float, typer.Option(help="Degrees in [-90, 90]; > 0: up/above.")] = 0.0,
+    size: Annotated[int, typer.Option(help="Long side of the output in pixels.")] = 512,
+    zoom: Annotated[float, typer.Option(help="Global mode: scene scale s (> 1 zooms in).")] = 1.0,
+    back_off: Annotated[
+        bool, typer.Option(help="Global mode: back the camera off until the scene fits.")
+    ] = True,
+    fov: Annotated[
+        float, typer.Option(help="Ego mode: horizontal field of view, degrees.")
+    ] = 110.0,
+    splat: Annotated[int, typer.Option(help="Splat side in pixels (minimum).")] = 3,
+    glyphs: Annotated[
+        bool | None, typer.Option(help="Draw the input cameras (default: global views only).")
+    ] = None,
+) -> None:
+    """Render one view of a scene, as the Think3D tool does."""
+    scene = load_scene(scene_path)
+    started = time.perf_counter()
+    result = render_view(
+        scene,
+        camera,
+        _view_mode(mode),
+        azimuth,
+        elevation,
+        size,
+        view=ViewOptions(zoom=zoom, back_off=back_off, ego_fov_deg=fov),
+        options=RenderOptions(splat=splat, point_size="auto"),
+        glyphs=glyphs,
+    )
+    elapsed = time.perf_counter() - started
+    save_image(result.image, output_path)
+    output.print(
+        f"[green]wrote[/] {output_path}  ({result.camera.width}x{result.camera.height}, camera "
+        f"{camera}, {mode}, azimuth {azimuth:g}°, elevation {elevation:g}°, "
+        f"coverage {result.coverage:.0%}, {elapsed * 1000:.1f} ms)"
+    )
+
+
+@app.command()
+def views(
+    scene_path: SceneArgument,
+    output_path: Annotated[Path, typer.Option("--output", "-o", help="Sheet image to write.")],
+    tile: Annotated[int, typer.Option(help="Long side of each view in pixels.")] = 256,
+) -> None:
+    """Write a contact sheet: for each camera, ego left/right/up and global left/right/top-down."""
+    from think3d.viz.sheet import CANONICAL_VIEWS, contact_sheet
+
+    scene = load_scene(scene_path)
+    with _progress() as progress:
+        task = progress.add_task("rendering views", total=scene.num_cameras * len(CANONICAL_VIEWS))
+        sheet = contact_sheet(scene, tile=tile, on_tile=lambda: progress.advance(task))
+    save_image(sheet, output_path)
+    output.print(
+        f"[green]wrote[/] {output_path}  ({scene.num_cameras} cameras x "
+        f"{len(CANONICAL_VIEWS)} views)"
+    )
+
+
+@app.command("demo-scene")
+def demo_scene(
+    output_path: Annotated[Path, typer.Option("--output", "-o", help="Scene .npz to write.")],
+    width: Annotated[int, typer.Option(help="Width of each synthetic input image.")] = 320,
+    height: Annotated[int, typer.Option(help="Height of each synthetic input image.")] = 240,
+) -> None:
+    """Build a small synthetic room with colored objects and four cameras (exact geometry)."""
+    from think3d.synthetic import demo_room
+
+    with console.status("ray-casting the demo room"):
+        scene = demo_room(width, height)
+    scene.save(output_path)
+    output.print(
+        f"[green]wrote[/] {output_path}  ({scene.num_points:,} points, {scene.num_cameras} cameras)"
+    )
+
+
+@app.command()
+def info(scene_path: SceneArgument) -> None:
+    """Summarise a scene: points, cameras, bounds, source."""
+    scene = load_scene(scene_path)
+    table = Table(title=f"{scene_path}  ·  {scene.num_points:,} points")
+    for column in ("camera", "size", "center (world)", "forward", "fx, fy"):
+        table.add_column(column)
+    for number, camera in enumerate(scene.cameras, start=1):
+        table.add_row(
+            str(number),
+            f"{camera.width}x{camera.height}",
+            "  ".join(f"{v:+.3f}" for v in camera.t),
+            "  ".join(f"{v:+.2f}" for v in camera.forward),
+            f"{camera.K[0, 0]:.1f}, {camera.K[1, 1]:.1f}",
+        )
+    output.print(table)
+    low, high = scene.points.min(axis=0), scene.points.max(axis=0)
+    output.print(
+        f"bounds {low.round(3).tolist()} .. {high.round(3).tolist()}; robust center "
+        f"{scene.center.round(3).tolist()}, radius {scene.radius:.3f}"
+    )
+    output.print(f"source {dict(scene.source)}")
+
+
+@app.command()
+def export(
+    scene_path: SceneArgument,
+    ply: Annotated[Path | None, typer.Option(help="Write the points as binary PLY.")] = None,
+    cameras: Annotated[Path | None, typer.Option(help="Write the cameras as JSON.")] = None,
+) -> None:
+    """Export a scene's points (PLY, for Open3D/MeshLab) and cameras (JSON)."""
+    if ply is None and cameras is None:
+        raise Think3DError("nothing to export; pass --ply FILE and/or --cameras FILE")
+    scene = load_scene(scene_path)
+    if ply is not None:
+        output.print(f"[green]wrote[/] {scene.export_ply(ply)}")
+    if cameras is not None:
+        output.print(f"[green]wrote[/] {scene.export_cameras_json(cameras)}")
+
+
+def _view_mode(mode: str) -> ViewMode:
+    if mode == "global":
+        return "global"
+    if mode == "ego":
+        return "ego"
+    raise Think3DError(f"--mode: {mode!r} is not a view mode; use 'global' or 'ego'")
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    )
+
+
+def main() -> None:
+    """Entry point of the ``think3d`` console script."""
+    try:
+        app()  # typer reports usage errors itself (exit code 2)
+    except Think3DError as exc:
+        if os.environ.get("THINK3D_DEBUG"):
+            raise
+        console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        raise SystemExit(2) from None
+    except OSError as exc:
+        if os.environ.get("THINK3D_DEBUG"):
+            raise
+        console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()

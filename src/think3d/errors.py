@@ -1,0 +1,38 @@
+"""The one exception tree of think3d.
+
+Errors are split by fault (see docs/architecture.md):
+
+* :class:`Think3DError` is the root; catch it to handle anything think3d raises on purpose.
+* :class:`InvalidInputError` (also a :class:`ValueError`) means the caller passed data that is
+  malformed: a wrong shape, a non-finite value, an unknown option. The message names the field.
+* :class:`SceneFileError` means a scene file could not be read or failed validation.
+* :class:`MissingDependencyError` means an optional backend is not installed; the message holds
+  the exact ``pip install`` line.
+
+Every error message is one line that says what is wrong and, where there is one, the fix.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "InvalidInputError",
+    "MissingDependencyError",
+    "SceneFileError",
+    "Think3DError",
+]
+
+
+class Think3DError(Exception):
+    """Root of every error think3d raises on purpose."""
+
+
+class InvalidInputError(Think3DError, ValueError):
+    """An argument or a field of a data file is malformed; the message names it."""
+
+
+class SceneFileError(InvalidInputError):
+    """A scene file is unreadable or fails validation; the message names the file and field."""
+
+
+class MissingDependencyError(Think3DError, ImportError):
+    """An optional dependency is missing; the message says which ``pip install`` fixes it."""

@@ -1,0 +1,343 @@
+"""View geometry: the incremental rotation ΔR(α, β) and the global and ego view cameras.
+
+Every function returns a plain :class:`~think3d.scene.Camera`; rendering it is the renderer's
+job. The formulas are written once in ``docs/conventions.md``; this module implements them.
+
+Convention:
+    Angles are in degrees, measured in the *anchor camera's* frame (OpenCV: x right, y down,
+    z forward). ``ΔR(α, β) = R_y(α) @ R_x(β)`` read as a camera motion: yaw right by α about
+    the anchor's vertical axis, then pitch up by β about the (yawed) right axis. Its third
+    column, the new viewing direction in anchor coordinates, is
+    ``(cos β sin α, −sin β, cos β cos α)``; ``ΔR(0, 0) = I``.
+
+    * ego: the camera stays at ``t_i`` and turns: ``R = R_i ΔR(α, β)``. α > 0 turns right,
+      β > 0 looks up, β = 90 looks straight up (paper Eq. 4).
+    * global: the scene rotates about its robust center ``c`` (paper Eq. 3) with the scene
+      rotation ``ΔR_scene = R_i ΔR(−α, −β)ᵀ R_i ᵀ``; we render it as the equivalent orbit of the
+      camera, ``R = R_i ΔR(−α, −β)``, ``t = c + R_i ΔR(−α, −β) R_iᵀ (t_i − c)``. α > 0 moves the
+      viewpoint to the anchor's right (the scene is seen from further right), β > 0 moves it
+      up (β = 90 is top-down).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from think3d.errors import InvalidInputError
+from think3d.scene import Camera, Scene
+
+__all__ = [
+    "AZIMUTH_RANGE",
+    "ELEVATION_RANGE",
+    "View",
+    "ViewMode",
+    "ViewOptions",
+    "delta_rotation",
+    "ego_camera",
+    "global_camera",
+    "global_scene_rotation",
+    "look_at",
+    "make_view",
+    "output_size",
+    "validate_angles",
+]
+
+ViewMode = Literal["global", "ego"]
+AZIMUTH_RANGE = (-180.0, 180.0)
+ELEVATION_RANGE = (-90.0, 90.0)
+
+
+@dataclass(frozen=True)
+class ViewOptions:
+    """How view cameras are built from an anchor.
+
+    Args:
+        zoom: global mode: the scene is scaled by ``zoom`` about its center (paper ``s``);
+            > 1 brings the camera closer. Applied after the back-off.
+        back_off: global mode: move the camera back along its optical axis until
+            ``fit_fraction`` of the points project inside the image. Rooms often surround the
+            anchor camera, and a pure orbit would then sit inside the scene. ``False`` is the
+            paper-literal Eq. 3.
+        fit_fraction: share of points (of a deterministic sample) that must fit, in (0, 1].
+        ego_fov_deg: ego mode: horizontal field of view of the virtual pinhole camera, so the
+            turned camera sees a wide cone; ``None`` keeps the anchor's own intrinsics.
+    """
+
+    zoom: float = 1.0
+    back_off: bool = True
+    fit_fraction: float = 0.9
+    ego_fov_deg: float | None = 110.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.zoom) and self.zoom > 0):
+            raise InvalidInputError(f"zoom: must be a positive number, got {self.zoom}")
+        if not 0 < self.fit_fraction <= 1:
+            raise InvalidInputError(f"fit_fraction: must be in (0, 1], got {self.fit_fraction}")
+        if self.ego_fov_deg is not None and not 1 <= self.ego_fov_deg <= 170:
+            raise InvalidInputError(
+                f"ego_fov_deg: must be within [1, 170] degrees (or None), got {self.ego_fov_deg}"
+            )
+
+
+def validate_angles(azimuth: float, elevation: float) -> tuple[float, float]:
+    """Check that the angles are finite and in range; returns them as floats.
+
+    Raises:
+        InvalidInputError: azimuth outside [−180, 180] or elevation outside [−90, 90]; angles
+            are rejected rather than silently clamped.
+    """
+    for name, value, (low, high) in (
+        ("azimuth", azimuth, AZIMUTH_RANGE),
+        ("elevation", elevation, ELEVATION_RANGE),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+            raise InvalidInputError(f"{name}: expected a number of degrees, got {value!r}")
+        if not (math.isfinite(value) and low <= value <= high):
+            raise InvalidInputError(
+                f"{name}: {value} is out of range; use degrees in [{low:g}, {high:g}]"
+            )
+    return float(azimuth), float(elevation)
+
+
+def _rotation_y(degrees: float) -> np.ndarray:
+    # Positive angle turns +z (forward) towards +x (right): a right turn seen from above.
+    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rotation_x(degrees: float) -> np.ndarray:
+    # Positive angle turns +z (forward) towards −y (up), since y points down in OpenCV.
+    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def delta_rotation(azimuth: float, elevation: float) -> np.ndarray:
+    """ΔR(α, β) in the anchor camera's frame.
+
+    Args:
+        azimuth: α in degrees; positive yaws the viewing direction to the right.
+        elevation: β in degrees; positive pitches the viewing direction up.
+
+    Returns:
+        delta_R: ``(3, 3)`` float64 proper rotation, ``R_y(α) @ R_x(β)``.
+
+    Convention:
+        ``delta_rotation(90, 0) @ [0, 0, 1] = [1, 0, 0]`` (forward becomes right) and
+        ``delta_rotation(0, 90) @ [0, 0, 1] = [0, −1, 0]`` (forward becomes up).
+    """
+    return _rotation_y(azimuth) @ _rotation_x(elevation)
+
+
+def look_at(
+    eye: np.ndarray, target: np.ndarray, world_down: tuple[float, float, float] = (0.0, 1.0, 0.0)
+) -> np.ndarray:
+    """Camera-to-world rotation of a camera at ``eye`` looking at ``target``.
+
+    Args:
+        eye: camera center, ``(3,)``.
+        target: a point on the optical axis, ``(3,)``.
+        world_down: the world direction that should appear downwards in the image, ``(3,)``.
+
+    Returns:
+        R: ``(3, 3)`` float64 whose columns are right (x), down (y), forward (z).
+    """
+    forward = np.asarray(target, dtype=np.float64) - np.asarray(eye, dtype=np.float64)
+    down = np.asarray(world_down, dtype=np.float64)
+    right = np.cross(down, forward)
+    if np.linalg.norm(forward) == 0 or np.linalg.norm(right) < 1e-9 * np.linalg.norm(forward):
+        raise InvalidInputError("look_at: eye equals target, or the view is along world_down")
+    forward /= np.linalg.norm(forward)
+    right /= np.linalg.norm(right)
+    return np.stack([right, np.cross(forward, right), forward], axis=1)
+
+
+def global_scene_rotation(anchor: Camera, azimuth: float, elevation: float) -> np.ndarray:
+    """The world-frame scene rotation ΔR of paper Eq. 3 for a global view.
+
+    ``x' = s ΔR (x − c) + c`` rendered with the anchor camera shows the same image as the
+    orbit camera returned by :func:`global_camera` (with the back-off off).
+
+    Returns:
+        delta_R_world: ``(3, 3)`` float64.
+    """
+    orbit = delta_rotation(-azimuth, -elevation)
+    return anchor.R @ orbit.T @ anchor.R.T
+
+
+def output_size(width: int, height: int, long_side: int) -> tuple[int, int]:
+    """The ``(width, height)`` with the given long side and the aspect of ``width x height``."""
+    if long_side < 1:
+        raise InvalidInputError(f"size: the long side must be ≥ 1 pixel, got {long_side}")
+    scale = long_side / max(width, height)
+    return max(1, round(width * scale)), max(1, round(height * scale))
+
+
+def ego_camera(
+    anchor: Camera,
+    azimuth: float,
+    elevation: float,
+    size: tuple[int, int],
+    *,
+    fov_deg: float | None = 110.0,
+) -> Camera:
+    """The ego view: the anchor camera turned in place (paper Eq. 4).
+
+    Args:
+        anchor: the anchor camera ``C_i``.
+        azimuth: α in degrees; > 0 turns right.
+        elevation: β in degrees; > 0 looks up.
+        size: output ``(width, height)``.
+        fov_deg: horizontal field of view of the virtual camera (square pixels, principal
+            point at the image center); ``None`` keeps the anchor's intrinsics.
+
+    Returns:
+        A camera at ``anchor.t`` with rotation ``anchor.R @ ΔR(α, β)``.
+    """
+    width, height = size
+    rotation = anchor.R @ delta_rotation(azimuth, elevation)
+    if fov_deg is None:
+        return Camera(
+            K=anchor.K, R=rotation, t=anchor.t, width=anchor.width, height=anchor.height
+        ).resized(width, height)
+    focal = (width / 2) / math.tan(math.radians(fov_deg) / 2)
+    K = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0, 0, 1.0]])
+    return Camera(K=K, R=rotation, t=anchor.t, width=width, height=height)
+
+
+@dataclass(frozen=True)
+class View:
+    """A camera to render with and the depth below which points are cut away.
+
+    Args:
+        camera: a plain :class:`~think3d.scene.Camera`.
+        near: points with camera z below this are not drawn; ``None`` is the renderer's
+            default near plane. Global views that back off cut away what lies between the
+            camera and its orbit position (a cutaway, as in a doll's house), so that a wall
+            behind the orbit position does not cover the view like a screen door.
+    """
+
+    camera: Camera
+    near: float | None = None
+
+
+def global_camera(
+    anchor: Camera,
+    center: np.ndarray,
+    azimuth: float,
+    elevation: float,
+    size: tuple[int, int],
+    *,
+    zoom: float = 1.0,
+    fit_points: np.ndarray | None = None,
+    fit_fraction: float = 0.9,
+) -> View:
+    """The global view: the anchor camera orbiting the scene center (paper Eq. 3).
+
+    Args:
+        anchor: the anchor camera ``C_i``; its intrinsics are kept (rescaled to ``size``).
+        center: orbit center ``c`` in world coordinates, ``(3,)``.
+        azimuth: α in degrees; > 0 shows the scene from further to the anchor's right.
+        elevation: β in degrees; > 0 shows it from above, 90 is top-down.
+        size: output ``(width, height)``.
+        zoom: the paper's ``s``: the scene is scaled by ``s`` about ``center``, which we render
+            as the camera (and its cutaway plane) moving to ``1/s`` of its distance.
+        fit_points: if given, ``(M, 3)`` world points; the camera is moved back along its
+            optical axis (never forward) until ``fit_fraction`` of them project inside the
+            image in front of the camera, and what lies between it and the orbit position is
+            cut away. ``None`` is the paper-literal orbit.
+        fit_fraction: share of ``fit_points`` that must fit.
+
+    Returns:
+        The orbit :class:`View` of the untransformed scene.
+    """
+    center = np.asarray(center, dtype=np.float64)
+    orbit_world = anchor.R @ delta_rotation(-azimuth, -elevation) @ anchor.R.T
+    rotation = orbit_world @ anchor.R
+    position = center + orbit_world @ (anchor.t - center)
+    camera = Camera(
+        K=anchor.K, R=rotation, t=position, width=anchor.width, height=anchor.height
+    ).resized(*size)
+    distance = 0.0
+    if fit_points is not None and len(fit_points) > 0:
+        distance = _back_off_distance(camera, fit_points, fit_fraction)
+        position = position - distance * camera.forward
+    position = center + (position - center) / zoom
+    camera = Camera(K=camera.K, R=rotation, t=position, width=camera.width, height=camera.height)
+    return View(camera=camera, near=distance / zoom if distance > 0 else None)
+
+
+def _back_off_distance(camera: Camera, points_world: np.ndarray, fraction: float) -> float:
+    """Smallest backward move along the optical axis that fits ``fraction`` of the points.
+
+    A point at camera coordinates (x, y, z) fits after moving back by b when
+    ``x / (z + b)`` lies within ``[−cx − 0.5, W − 0.5 − cx] / fx`` (likewise for y) and
+    ``z + b`` exceeds a small near distance; each bound gives a minimal b per point.
+    """
+    points_cam = camera.world_to_camera(points_world)
+    x, y, z = points_cam[:, 0], points_cam[:, 1], points_cam[:, 2]
+    fx, fy = camera.K[0, 0], camera.K[1, 1]
+    cx, cy = camera.K[0, 2], camera.K[1, 2]
+    slope_right, slope_left = (camera.width - 0.5 - cx) / fx, (cx + 0.5) / fx
+    slope_down, slope_up = (camera.height - 0.5 - cy) / fy, (cy + 0.5) / fy
+    spread = float(np.ptp(points_cam, axis=0).max()) or 1.0
+    needed = np.maximum.reduce(
+        [
+            np.where(x > 0, x / slope_right, -x / slope_left) - z,
+            np.where(y > 0, y / slope_down, -y / slope_up) - z,
+            1e-3 * spread - z,
+        ]
+    )
+    return max(0.0, float(np.quantile(needed, fraction)))
+
+
+def make_view(
+    scene: Scene,
+    camera: int,
+    mode: ViewMode,
+    azimuth: float,
+    elevation: float,
+    size: int | tuple[int, int] = 512,
+    *,
+    options: ViewOptions | None = None,
+) -> View:
+    """The view of a ``render_view(camera, mode, azimuth, elevation)`` call.
+
+    Args:
+        scene: the reconstructed scene.
+        camera: 1-based number of the anchor camera.
+        mode: ``"global"`` (orbit the scene center) or ``"ego"`` (turn in place).
+        azimuth: degrees in [−180, 180].
+        elevation: degrees in [−90, 90].
+        size: the output's long side (aspect of the anchor camera) or ``(width, height)``.
+        options: see :class:`ViewOptions`.
+
+    Raises:
+        InvalidInputError: unknown mode, camera number or out-of-range angle.
+    """
+    options = options or ViewOptions()
+    anchor = scene.camera(camera)
+    azimuth, elevation = validate_angles(azimuth, elevation)
+    if isinstance(size, int | np.integer):
+        dims = output_size(anchor.width, anchor.height, int(size))
+    else:
+        dims = (int(size[0]), int(size[1]))
+        if min(dims) < 1:
+            raise InvalidInputError(f"size: width and height must be ≥ 1, got {size}")
+    if mode == "ego":
+        return View(ego_camera(anchor, azimuth, elevation, dims, fov_deg=options.ego_fov_deg))
+    if mode == "global":
+        return global_camera(
+            anchor,
+            scene.center,
+            azimuth,
+            elevation,
+            dims,
+            zoom=options.zoom,
+            fit_points=scene.fit_sample if options.back_off else None,
+            fit_fraction=options.fit_fraction,
+        )
+    raise InvalidInputError(f"mode: {mode!r} is not a view mode; use 'global' or 'ego'")

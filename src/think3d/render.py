@@ -1,0 +1,389 @@
+"""The point renderer: z-buffer splatting of a colored cloud, plus the camera glyph overlay.
+
+Two public entry points, ordered data → camera → size → keyword options:
+
+* :func:`render_points` draws any points with any :class:`~think3d.scene.Camera` (its ``width``
+  x ``height`` is the output size).
+* :func:`render_view` is the Think3D tool: ``render_view(scene, camera, mode, azimuth,
+  elevation)`` builds the view camera (``think3d.geometry``) and draws the scene, with a
+  frustum and a number for every input camera in global views.
+
+Rendering rules (tested against a NumPy reference in ``tests/reference_renderer.py``):
+nearest point wins (equal depth: the lower index); a point is drawn when its depth exceeds
+``near`` and its center pixel lies inside the image; it covers a square of ``splat`` pixels
+(or a depth-dependent size, see :class:`RenderOptions`) around its center pixel; empty pixels
+get the uniform ``background``, and no surface pixel has exactly that color.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from think3d import _kernels
+from think3d._checks import check_array
+from think3d.errors import InvalidInputError
+from think3d.geometry import ViewMode, ViewOptions, make_view
+from think3d.scene import Camera, Scene
+
+__all__ = [
+    "GlyphLabel",
+    "RenderOptions",
+    "RenderResult",
+    "render_points",
+    "render_view",
+]
+
+RGB = tuple[int, int, int]
+
+# Glyph colors: a saturated yellow for the anchor, white for the others; labels are black text
+# on a filled box of that color with a black border, readable on any scene.
+_ANCHOR_COLOR: RGB = (255, 200, 0)
+_CAMERA_COLOR: RGB = (255, 255, 255)
+_LABEL_TEXT: RGB = (0, 0, 0)
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """How points become pixels.
+
+    Args:
+        splat: side of the square each point covers, in pixels (≥ 1); with ``point_size`` set,
+            the smallest side.
+        point_size: world-space size of a point; when set, a point at depth z covers
+            ``round(fx * point_size / z)`` pixels (clamped to ``[splat, max_splat]``), which
+            closes the holes between points when the camera moves close to a surface.
+            ``"auto"`` uses the scene's :attr:`~think3d.scene.Scene.point_spacing` (in
+            :func:`render_view`).
+        max_splat: largest side of a depth-dependent splat, in pixels.
+        background: RGB of empty pixels. Surface pixels of exactly this color are moved by one
+            level so the two can never be confused.
+        near: points closer than this (camera z, world units) are culled; ``None`` uses
+            ``1e-3`` times the scene radius in :func:`render_view` and ``1e-6`` otherwise.
+    """
+
+    splat: int = 3
+    point_size: float | str | None = None
+    max_splat: int = 9
+    background: RGB = (0, 0, 0)
+    near: float | None = None
+
+    def __post_init__(self) -> None:
+        if int(self.splat) != self.splat or self.splat < 1:
+            raise InvalidInputError(f"splat: must be a positive integer, got {self.splat}")
+        if int(self.max_splat) != self.max_splat or self.max_splat < self.splat:
+            raise InvalidInputError(
+                f"max_splat: must be an integer ≥ splat ({self.splat}), got {self.max_splat}"
+            )
+        size = self.point_size
+        if (
+            size is not None
+            and size != "auto"
+            and not (isinstance(size, int | float) and math.isfinite(size) and size > 0)
+        ):
+            raise InvalidInputError(f"point_size: expected > 0, 'auto' or None, got {size!r}")
+        if len(self.background) != 3 or not all(0 <= int(c) <= 255 for c in self.background):
+            raise InvalidInputError(
+                f"background: expected an RGB triple 0..255, got {self.background!r}"
+            )
+        if self.near is not None and not self.near > 0:
+            raise InvalidInputError(f"near: must be > 0, got {self.near}")
+
+
+# render_view grows splats near the camera by default; render_points has no scene to measure.
+_VIEW_DEFAULTS = RenderOptions(point_size="auto")
+
+
+@dataclass(frozen=True)
+class GlyphLabel:
+    """Where a camera's number was drawn: its 1-based ``camera`` and the label box.
+
+    The box spans pixel columns ``[left, right)`` and rows ``[top, bottom)``.
+    """
+
+    camera: int
+    left: int
+    top: int
+    right: int
+    bottom: int
+    is_anchor: bool
+
+
+@dataclass(frozen=True, eq=False)
+class RenderResult:
+    """A rendered view.
+
+    Args:
+        image: ``(H, W, 3)`` uint8 RGB, glyphs included.
+        depth: ``(H, W)`` float32 camera z of the visible point; ``inf`` where empty.
+        index: ``(H, W)`` int32 index of the visible point; ``-1`` where empty.
+        camera: the camera the view was rendered with.
+        labels: the camera labels drawn (global views).
+    """
+
+    image: np.ndarray
+    depth: np.ndarray
+    index: np.ndarray
+    camera: Camera
+    labels: tuple[GlyphLabel, ...] = field(default=())
+
+    @property
+    def mask(self) -> np.ndarray:
+        """``(H, W)`` bool: pixels covered by a point (glyphs not counted)."""
+        return self.index >= 0
+
+    @property
+    def coverage(self) -> float:
+        """Share of pixels covered by a point."""
+        return float(self.mask.mean())
+
+
+def render_points(
+    points_world: np.ndarray,
+    colors: np.ndarray,
+    camera: Camera,
+    *,
+    options: RenderOptions | None = None,
+) -> RenderResult:
+    """Draw a colored point cloud with a pinhole camera.
+
+    Args:
+        points_world: ``(N, 3)`` float32 (other floats are converted); N may be 0.
+        colors: ``(N, 3)`` uint8 RGB.
+        camera: the camera; the output is ``camera.height`` x ``camera.width``.
+        options: see :class:`RenderOptions`.
+
+    Returns:
+        A :class:`RenderResult` without labels.
+    """
+    options = options or RenderOptions()
+    dims: dict[str, int] = {}
+    points_world = check_array("points_world", points_world, ("N", 3), dims=dims, finite=False)
+    colors = check_array("colors", colors, ("N", 3), dims=dims)
+    if colors.dtype != np.uint8:
+        raise InvalidInputError(f"colors: expected uint8 RGB, got {colors.dtype}")
+    point_size = options.point_size
+    if point_size == "auto":
+        raise InvalidInputError("point_size: 'auto' needs a scene; use render_view or a number")
+    near = options.near if options.near is not None else 1e-6
+    return _render(
+        np.ascontiguousarray(points_world, dtype=np.float32),
+        np.ascontiguousarray(colors),
+        camera,
+        options,
+        near,
+        float(point_size) if point_size is not None else 0.0,
+    )
+
+
+def _render(
+    points: np.ndarray,
+    colors: np.ndarray,
+    camera: Camera,
+    options: RenderOptions,
+    near: float,
+    point_size: float,
+) -> RenderResult:
+    height, width = camera.height, camera.width
+    w2c_rotation = np.ascontiguousarray(camera.R.T)
+    w2c_translation = -w2c_rotation @ camera.t
+    fx, fy, cx, cy = camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]
+    center_depth = np.full((height, width), np.inf, dtype=np.float32)
+    center_index = np.full((height, width), -1, dtype=np.int32)
+    _kernels.zbuffer_centers(
+        points, w2c_rotation, w2c_translation, fx, fy, cx, cy, near, center_depth, center_index
+    )
+    if options.splat == 1 and point_size <= 0.0:
+        depth, index = center_depth, center_index
+    else:
+        depth = np.full((height, width), np.inf, dtype=np.float32)
+        index = np.full((height, width), -1, dtype=np.int32)
+        _kernels.splat_centers(
+            center_depth,
+            center_index,
+            int(options.splat),
+            point_size * max(fx, fy),
+            int(options.max_splat),
+            depth,
+            index,
+        )
+    image = np.empty((height, width, 3), dtype=np.uint8)
+    _kernels.gather_colors(index, colors, np.asarray(options.background, dtype=np.uint8), image)
+    return RenderResult(image=image, depth=depth, index=index, camera=camera)
+
+
+def render_view(
+    scene: Scene,
+    camera: int,
+    mode: ViewMode,
+    azimuth: float = 0.0,
+    elevation: float = 0.0,
+    size: int | tuple[int, int] = 512,
+    *,
+    view: ViewOptions | None = None,
+    options: RenderOptions | None = None,
+    glyphs: bool | None = None,
+) -> RenderResult:
+    """Render the Think3D tool's view of a scene.
+
+    Args:
+        scene: the reconstructed scene.
+        camera: 1-based anchor camera number.
+        mode: ``"global"`` or ``"ego"``, see :mod:`think3d.geometry` for the angle senses.
+        azimuth: degrees in [−180, 180]; global: > 0 views from further right; ego: turns right.
+        elevation: degrees in [−90, 90]; global: > 0 views from above; ego: looks up.
+        size: the long side in pixels (anchor aspect), or ``(width, height)``.
+        view: how the view camera is built (zoom, back-off, ego field of view).
+        options: how points are drawn; default ``RenderOptions(point_size="auto")``.
+        glyphs: draw every input camera as a numbered frustum; default: on for global views,
+            off for ego views. Glyphs are drawn on top of the points (not occluded), so every
+            camera stays findable even behind a wall.
+
+    Returns:
+        A :class:`RenderResult`; ``labels`` lists the drawn camera numbers and their boxes.
+    """
+    options = options or _VIEW_DEFAULTS
+    view_spec = make_view(scene, camera, mode, azimuth, elevation, size, options=view)
+    render_camera = view_spec.camera
+    near = options.near if options.near is not None else 1e-3 * scene.radius
+    if view_spec.near is not None:
+        near = max(near, view_spec.near)
+    point_size = options.point_size
+    if point_size == "auto":
+        point_size = scene.point_spacing
+    result = _render(
+        scene.points,
+        scene.colors,
+        render_camera,
+        options,
+        near,
+        float(point_size) if point_size is not None else 0.0,
+    )
+    if glyphs if glyphs is not None else mode == "global":
+        labels = draw_camera_glyphs(result.image, scene, render_camera, anchor=camera)
+        result = RenderResult(
+            image=result.image,
+            depth=result.depth,
+            index=result.index,
+            camera=render_camera,
+            labels=labels,
+        )
+    return result
+
+
+def draw_camera_glyphs(
+    image: np.ndarray, scene: Scene, camera: Camera, *, anchor: int | None = None
+) -> tuple[GlyphLabel, ...]:
+    """Draw every input camera of ``scene`` as a numbered frustum onto ``image`` in place.
+
+    Args:
+        image: ``(H, W, 3)`` uint8, rendered with ``camera``.
+        scene: its cameras are drawn.
+        camera: the camera ``image`` was rendered with.
+        anchor: 1-based number of the camera to highlight.
+
+    Returns:
+        The labels drawn; a camera whose center is behind ``camera`` or outside the image gets
+        its visible frustum edges but no label.
+    """
+    depth = 0.15 * scene.radius
+    near = 1e-3 * scene.radius
+    long_side = max(camera.width, camera.height)
+    thickness = max(2, round(long_side / 256))
+    font_size = max(22, round(long_side * 0.043))
+    labels: list[GlyphLabel] = []
+    for number, glyph_camera in enumerate(scene.cameras, start=1):
+        is_anchor = number == anchor
+        color = np.asarray(_ANCHOR_COLOR if is_anchor else _CAMERA_COLOR, dtype=np.uint8)
+        apex, corners = _frustum_world(glyph_camera, depth)
+        for start, end in _frustum_edges(apex, corners):
+            segment = _clip_to_camera(camera, start, end, near)
+            if segment is not None:
+                (x0, y0), (x1, y1) = segment
+                _kernels.draw_segment(
+                    image, x0, y0, x1, y1, color, thickness + (1 if is_anchor else 0)
+                )
+        (u, v), z = (value[0] for value in camera.project(apex[None]))
+        if z > near and -0.5 <= u < camera.width - 0.5 and -0.5 <= v < camera.height - 0.5:
+            labels.append(_draw_label(image, str(number), u, v, font_size, is_anchor, number))
+    return tuple(labels)
+
+
+def _frustum_world(camera: Camera, depth: float) -> tuple[np.ndarray, np.ndarray]:
+    """Apex (camera center) and the four image corners at ``depth`` along the axis, world."""
+    w, h = camera.width - 0.5, camera.height - 0.5
+    corners_px = np.array([[-0.5, -0.5, 1], [w, -0.5, 1], [w, h, 1], [-0.5, h, 1]])
+    corners_cam = corners_px @ np.linalg.inv(camera.K).T * depth
+    return camera.t, corners_cam @ camera.R.T + camera.t
+
+
+def _frustum_edges(apex: np.ndarray, corners: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    edges = [(apex, corner) for corner in corners]
+    edges += [(corners[k], corners[(k + 1) % 4]) for k in range(4)]
+    # A short tick on the top edge tells up from down.
+    top_mid = (corners[0] + corners[1]) / 2
+    edges.append((top_mid, top_mid + (top_mid - (corners[2] + corners[3]) / 2) * 0.25))
+    return edges
+
+
+def _clip_to_camera(
+    camera: Camera, start: np.ndarray, end: np.ndarray, near: float
+) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """Project a world segment, clipped to ``z > near``; ``None`` when wholly behind."""
+    a, b = camera.world_to_camera(np.stack([start, end]))
+    if a[2] <= near and b[2] <= near:
+        return None
+    if a[2] <= near or b[2] <= near:
+        f = (near - a[2]) / (b[2] - a[2])
+        clipped = a + f * (b - a)
+        a, b = (clipped, b) if a[2] <= near else (a, clipped)
+    fx, fy, cx, cy = camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]
+    return (
+        (fx * a[0] / a[2] + cx, fy * a[1] / a[2] + cy),
+        (fx * b[0] / b[2] + cx, fy * b[1] / b[2] + cy),
+    )
+
+
+@functools.lru_cache(maxsize=256)
+def _text_mask(text: str, font_size: int) -> np.ndarray:
+    """``(h, w)`` bool mask of ``text`` in Pillow's bundled font, tightly cropped."""
+    font = ImageFont.load_default(size=font_size)
+    left, top, right, bottom = font.getbbox(text)
+    canvas = Image.new("L", (right - left, bottom - top), 0)
+    ImageDraw.Draw(canvas).text((-left, -top), text, fill=255, font=font)
+    mask = np.asarray(canvas) >= 128
+    mask.setflags(write=False)
+    return mask
+
+
+def _draw_label(
+    image: np.ndarray,
+    text: str,
+    u: float,
+    v: float,
+    font_size: int,
+    is_anchor: bool,
+    number: int,
+) -> GlyphLabel:
+    """Black text on a filled box (yellow for the anchor) with a black border, near (u, v)."""
+    mask = _text_mask(text, font_size)
+    pad = max(3, font_size // 6)
+    box_h, box_w = mask.shape[0] + 2 * pad, mask.shape[1] + 2 * pad
+    height, width = image.shape[:2]
+    # Up and to the right of the apex, kept inside the image.
+    left = int(np.clip(round(u) + 4, 0, max(0, width - box_w)))
+    top = int(np.clip(round(v) - 4 - box_h, 0, max(0, height - box_h)))
+    right, bottom = min(width, left + box_w), min(height, top + box_h)
+    image[top:bottom, left:right] = 0
+    fill = _ANCHOR_COLOR if is_anchor else _CAMERA_COLOR
+    image[top + 1 : bottom - 1, left + 1 : right - 1] = fill
+    text_region = image[top + pad : bottom - pad, left + pad : right - pad]
+    visible = mask[: text_region.shape[0], : text_region.shape[1]]
+    text_region[visible] = _LABEL_TEXT
+    return GlyphLabel(
+        camera=number, left=left, top=top, right=right, bottom=bottom, is_anchor=is_anchor
+    )

@@ -1,0 +1,461 @@
+"""Cameras and scenes: the data every other part of think3d passes around.
+
+Convention:
+    Cameras use the OpenCV frame: x right, y down, z forward. A :class:`Camera` holds its
+    intrinsics ``K`` in pixels for its own ``width`` x ``height`` image, the camera-to-world
+    rotation ``R`` and the camera center ``t`` in world coordinates, so that
+    ``point_world = R @ point_cam + t``. Integer pixel coordinates are pixel *centers*
+    (pixel ``(0, 0)`` spans ``[-0.5, 0.5)²``). Cameras are numbered from 1 towards users;
+    ``Scene.cameras`` is a 0-based tuple. See ``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from think3d._checks import check_array
+from think3d._io import atomic_open, atomic_write_bytes
+from think3d.errors import InvalidInputError, SceneFileError
+
+__all__ = ["SCENE_FORMAT_VERSION", "Camera", "Scene", "load_scene", "scene_from_rgbd"]
+
+SCENE_FORMAT_VERSION = 1
+_ROTATION_TOLERANCE = 1e-3
+# Cap on the points used for robust statistics (center, fit); a fixed stride keeps it exact and
+# deterministic while costing a few milliseconds on millions of points.
+_STATS_SAMPLE = 200_000
+_FIT_SAMPLE = 20_000
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array = np.ascontiguousarray(array)
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Camera:
+    """A pinhole camera in the OpenCV frame.
+
+    Args:
+        K: intrinsics in pixels for a ``width`` x ``height`` image, ``(3, 3)`` float64.
+        R: camera-to-world rotation (columns are the camera's x/right, y/down, z/forward axes
+            in world coordinates), ``(3, 3)`` float64, a proper rotation.
+        t: camera center in world coordinates, ``(3,)`` float64.
+        width: image width in pixels.
+        height: image height in pixels.
+
+    Convention:
+        ``point_world = R @ point_cam + t``; pixel ``u = fx * x / z + cx``, ``v = fy * y / z + cy``
+        with integer ``(u, v)`` at pixel centers.
+    """
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        K = check_array("K", np.asarray(self.K, dtype=np.float64), (3, 3))
+        R = check_array("R", np.asarray(self.R, dtype=np.float64), (3, 3))
+        t = check_array("t", np.asarray(self.t, dtype=np.float64), (3,))
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise InvalidInputError(f"K: focal lengths must be positive, got {K[0, 0]}, {K[1, 1]}")
+        if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
+            raise InvalidInputError(f"K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K}")
+        orthogonality = float(np.abs(R.T @ R - np.eye(3)).max())
+        if orthogonality > _ROTATION_TOLERANCE or np.linalg.det(R) <= 0:
+            raise InvalidInputError(
+                f"R: not a proper rotation (|RᵀR - I| = {orthogonality:.2e}, det = "
+                f"{np.linalg.det(R):.3f}); pass the camera-to-world rotation"
+            )
+        if int(self.width) <= 0 or int(self.height) <= 0:
+            raise InvalidInputError(
+                f"width/height: must be positive, got {self.width}x{self.height}"
+            )
+        object.__setattr__(self, "K", _frozen(K))
+        object.__setattr__(self, "R", _frozen(R))
+        object.__setattr__(self, "t", _frozen(t))
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+
+    @classmethod
+    def from_c2w(cls, K: np.ndarray, c2w: np.ndarray, width: int, height: int) -> Camera:
+        """Build a camera from a ``(4, 4)`` camera-to-world matrix."""
+        c2w = check_array("c2w", np.asarray(c2w, dtype=np.float64), (4, 4))
+        return cls(K=K, R=c2w[:3, :3], t=c2w[:3, 3], width=width, height=height)
+
+    @property
+    def c2w(self) -> np.ndarray:
+        """Camera-to-world matrix, ``(4, 4)`` float64."""
+        matrix = np.eye(4)
+        matrix[:3, :3] = self.R
+        matrix[:3, 3] = self.t
+        return matrix
+
+    @property
+    def w2c(self) -> np.ndarray:
+        """World-to-camera matrix, ``(4, 4)`` float64."""
+        matrix = np.eye(4)
+        matrix[:3, :3] = self.R.T
+        matrix[:3, 3] = -self.R.T @ self.t
+        return matrix
+
+    @property
+    def right(self) -> np.ndarray:
+        """The camera's +x axis (image right) in world coordinates, ``(3,)``."""
+        return self.R[:, 0].copy()
+
+    @property
+    def up(self) -> np.ndarray:
+        """The camera's up direction (−y) in world coordinates, ``(3,)``."""
+        return -self.R[:, 1]
+
+    @property
+    def forward(self) -> np.ndarray:
+        """The optical axis (+z) in world coordinates, ``(3,)``."""
+        return self.R[:, 2].copy()
+
+    def world_to_camera(self, points_world: np.ndarray) -> np.ndarray:
+        """Map world points into this camera's frame.
+
+        Args:
+            points_world: ``(N, 3)`` float.
+
+        Returns:
+            points_cam: ``(N, 3)`` float64, ``R.T @ (p - t)``.
+        """
+        points_world = check_array("points_world", points_world, ("N", 3), finite=False)
+        return (points_world - self.t) @ self.R
+
+    def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Project world points to pixel coordinates.
+
+        Args:
+            points_world: ``(N, 3)`` float.
+
+        Returns:
+            uv: ``(N, 2)`` float64 pixel coordinates (NaN-free only where ``depth > 0``).
+            depth: ``(N,)`` float64 z in the camera frame.
+        """
+        points_cam = self.world_to_camera(points_world)
+        depth = points_cam[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = points_cam[:, :2] / depth[:, None] * self.K[[0, 1], [0, 1]] + self.K[:2, 2]
+        return uv, depth
+
+    def resized(self, width: int, height: int) -> Camera:
+        """The same camera for an image of ``width`` x ``height`` pixels.
+
+        The focal lengths are scaled by one factor, ``min(width / self.width, height /
+        self.height)``, so nothing is stretched; when the aspect ratio changes, the anchor's
+        whole field of view stays visible and the extra margin is split evenly.
+        """
+        scale = min(width / self.width, height / self.height)
+        K = self.K.copy()
+        K[0, 0] *= scale
+        K[1, 1] *= scale
+        K[0, 1] *= scale
+        # Pixel centers sit at integers: the image edge is at -0.5, so scale about it.
+        K[0, 2] = (K[0, 2] + 0.5) * scale - 0.5 + (width - self.width * scale) / 2
+        K[1, 2] = (K[1, 2] + 0.5) * scale - 0.5 + (height - self.height * scale) / 2
+        return Camera(K=K, R=self.R, t=self.t, width=width, height=height)
+
+    def to_json(self, number: int) -> dict[str, Any]:
+        """A JSON-ready description; ``number`` is the 1-based camera number."""
+        return {
+            "number": number,
+            "width": self.width,
+            "height": self.height,
+            "K": self.K.tolist(),
+            "c2w": self.c2w.tolist(),
+            "center": self.t.tolist(),
+            "forward": self.forward.tolist(),
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A colored point cloud and the cameras of the images it was made from.
+
+    Args:
+        points: world positions, ``(N, 3)`` float32, N ≥ 1, finite.
+        colors: RGB colors, ``(N, 3)`` uint8.
+        cameras: one :class:`Camera` per input image, in input order (camera ``k`` is
+            ``cameras[k - 1]``), at least one.
+        conf: per-point confidence, ``(N,)`` float16, or ``None`` where unknown.
+        source: JSON-serialisable metadata (backend, weights id, settings, image hashes).
+    """
+
+    points: np.ndarray
+    colors: np.ndarray
+    cameras: tuple[Camera, ...]
+    conf: np.ndarray | None = None
+    source: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        dims: dict[str, int] = {}
+        points = check_array("points", self.points, ("N", 3), dims=dims)
+        if points.shape[0] == 0:
+            raise InvalidInputError("points: the point cloud is empty (N = 0)")
+        colors = check_array("colors", self.colors, ("N", 3), dims=dims)
+        if colors.dtype != np.uint8:
+            if colors.dtype.kind not in "ui" or colors.min() < 0 or colors.max() > 255:
+                raise InvalidInputError(
+                    f"colors: expected uint8 RGB in 0..255, got dtype {colors.dtype}"
+                )
+            colors = colors.astype(np.uint8)
+        conf = self.conf
+        if conf is not None:
+            conf = check_array("conf", conf, ("N",), dims=dims).astype(np.float16)
+        cameras = tuple(self.cameras)
+        if not cameras:
+            raise InvalidInputError("cameras: a scene needs at least one camera")
+        for index, camera in enumerate(cameras):
+            if not isinstance(camera, Camera):
+                raise InvalidInputError(f"cameras[{index}]: expected a Camera, got {camera!r}")
+        try:
+            source = json.loads(json.dumps(dict(self.source)))
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"source: metadata must be JSON-serialisable ({exc})") from exc
+        object.__setattr__(self, "points", _frozen(points.astype(np.float32, copy=False)))
+        object.__setattr__(self, "colors", _frozen(colors))
+        object.__setattr__(self, "conf", None if conf is None else _frozen(conf))
+        object.__setattr__(self, "cameras", cameras)
+        object.__setattr__(self, "source", source)
+
+    @property
+    def num_points(self) -> int:
+        return int(self.points.shape[0])
+
+    @property
+    def num_cameras(self) -> int:
+        return len(self.cameras)
+
+    def camera(self, number: int) -> Camera:
+        """Camera ``number``, counted from 1 as in every prompt, caption and file."""
+        if isinstance(number, bool) or not isinstance(number, int | np.integer):
+            raise InvalidInputError(f"camera: expected an integer 1..{self.num_cameras}")
+        if not 1 <= number <= self.num_cameras:
+            raise InvalidInputError(
+                f"camera: {number} is out of range; this scene has cameras 1..{self.num_cameras}"
+            )
+        return self.cameras[int(number) - 1]
+
+    @functools.cached_property
+    def stats_sample(self) -> np.ndarray:
+        """A deterministic, evenly strided subset of at most 200,000 points, ``(M, 3)`` float32."""
+        stride = max(1, -(-self.num_points // _STATS_SAMPLE))
+        return self.points[::stride]
+
+    @functools.cached_property
+    def fit_sample(self) -> np.ndarray:
+        """A smaller strided subset (at most ~20,000 points) for per-view fitting, ``(M, 3)``."""
+        return self.stats_sample[:: max(1, -(-len(self.stats_sample) // _FIT_SAMPLE))]
+
+    @functools.cached_property
+    def center(self) -> np.ndarray:
+        """Robust center of the cloud: the per-axis median, ``(3,)`` float64.
+
+        The median, not the mean, so that a few far outliers (sky, reflections) do not drag the
+        orbit center of global views away from the scene.
+        """
+        return np.median(self.stats_sample.astype(np.float64), axis=0)
+
+    @functools.cached_property
+    def radius(self) -> float:
+        """Robust size: the 90th percentile of the distances to :attr:`center` (> 0)."""
+        distances = np.linalg.norm(self.stats_sample - self.center, axis=1)
+        return max(float(np.quantile(distances, 0.9)), 1e-6)
+
+    @functools.cached_property
+    def point_spacing(self) -> float:
+        """Typical distance between neighbouring points, in world units (> 0).
+
+        Estimated from the input cameras: the median footprint of one pixel (``z / f``) at the
+        depth of the points, which is the spacing of a cloud back-projected from those images.
+        """
+        footprints = []
+        for camera in self.cameras:
+            depth = camera.world_to_camera(self.fit_sample)[:, 2]
+            depth = depth[depth > 0]
+            if depth.size:
+                footprints.append(np.median(depth) / max(camera.K[0, 0], camera.K[1, 1]))
+        spacing = float(np.median(footprints)) if footprints else 0.0
+        return spacing if spacing > 0 else self.radius * 1e-3
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the scene as an uncompressed ``.npz`` atomically; returns the path."""
+        path = Path(path)
+        arrays: dict[str, np.ndarray] = {
+            "format_version": np.asarray(SCENE_FORMAT_VERSION, dtype=np.int32),
+            "points": self.points,
+            "colors": self.colors,
+            "K": np.stack([camera.K for camera in self.cameras]),
+            "c2w": np.stack([camera.c2w for camera in self.cameras]),
+            "image_size": np.asarray(
+                [[camera.width, camera.height] for camera in self.cameras], dtype=np.int32
+            ),
+            "source": np.asarray(json.dumps(self.source, sort_keys=True)),
+        }
+        if self.conf is not None:
+            arrays["conf"] = self.conf
+        with atomic_open(path) as handle:
+            np.savez(handle, **arrays)
+        return path
+
+    def export_ply(self, path: str | os.PathLike[str]) -> Path:
+        """Write the points and colors as a binary little-endian PLY (Open3D, MeshLab)."""
+        header = (
+            "ply\nformat binary_little_endian 1.0\n"
+            "comment written by think3d\n"
+            f"element vertex {self.num_points}\n"
+            "property float x\nproperty float y\nproperty float z\n"
+            "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+            "end_header\n"
+        ).encode("ascii")
+        vertex = np.empty(
+            self.num_points,
+            dtype=[
+                ("x", "<f4"),
+                ("y", "<f4"),
+                ("z", "<f4"),
+                ("red", "u1"),
+                ("green", "u1"),
+                ("blue", "u1"),
+            ],
+        )
+        for axis, name in enumerate("xyz"):
+            vertex[name] = self.points[:, axis]
+        for channel, name in enumerate(("red", "green", "blue")):
+            vertex[name] = self.colors[:, channel]
+        atomic_write_bytes(path, header + vertex.tobytes())
+        return Path(path)
+
+    def export_cameras_json(self, path: str | os.PathLike[str]) -> Path:
+        """Write the cameras (1-based numbers, K, camera-to-world, center) as JSON."""
+        document = {
+            "convention": "OpenCV camera frame (x right, y down, z forward); c2w maps camera "
+            "to world; pixel centers at integer coordinates; cameras numbered from 1",
+            "cameras": [camera.to_json(k) for k, camera in enumerate(self.cameras, start=1)],
+        }
+        atomic_write_bytes(path, (json.dumps(document, indent=2) + "\n").encode("utf-8"))
+        return Path(path)
+
+
+_REQUIRED_FIELDS = ("points", "colors", "K", "c2w", "image_size")
+
+
+def load_scene(path: str | os.PathLike[str]) -> Scene:
+    """Read and validate a scene ``.npz`` written by :meth:`Scene.save`.
+
+    Raises:
+        SceneFileError: the file is missing or unreadable, a field is absent, has the wrong
+            shape or holds NaN/inf; the message names the file and the field.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SceneFileError(f"{path}: no such scene file (make one with `think3d demo-scene`)")
+    try:
+        data = dict(np.load(io.BytesIO(path.read_bytes()), allow_pickle=False))
+    except Exception as exc:  # numpy raises many types for a damaged zip
+        raise SceneFileError(f"{path}: not a readable scene .npz ({exc})") from exc
+    missing = [name for name in _REQUIRED_FIELDS if name not in data]
+    if missing:
+        raise SceneFileError(f"{path}: missing field(s) {', '.join(missing)}")
+    version = int(data.get("format_version", SCENE_FORMAT_VERSION))
+    if version > SCENE_FORMAT_VERSION:
+        raise SceneFileError(
+            f"{path}: format_version {version} is newer than this think3d "
+            f"({SCENE_FORMAT_VERSION}); upgrade think3d"
+        )
+    try:
+        dims: dict[str, int] = {}
+        intrinsics = check_array("K", data["K"], ("T", 3, 3), dims=dims, error=SceneFileError)
+        c2w = check_array("c2w", data["c2w"], ("T", 4, 4), dims=dims, error=SceneFileError)
+        sizes = check_array(
+            "image_size", data["image_size"], ("T", 2), dims=dims, error=SceneFileError
+        )
+        cameras = tuple(
+            Camera.from_c2w(intrinsics[k], c2w[k], int(sizes[k, 0]), int(sizes[k, 1]))
+            for k in range(dims["T"])
+        )
+        source = json.loads(str(data["source"])) if "source" in data else {}
+        return Scene(
+            points=check_array("points", data["points"], ("N", 3), error=SceneFileError),
+            colors=data["colors"],
+            cameras=cameras,
+            conf=data.get("conf"),
+            source=source,
+        )
+    except SceneFileError as exc:
+        raise SceneFileError(f"{path}: {exc}") from exc
+    except (InvalidInputError, ValueError) as exc:
+        raise SceneFileError(f"{path}: {exc}") from exc
+
+
+def scene_from_rgbd(
+    images: Sequence[np.ndarray],
+    depths: Sequence[np.ndarray],
+    cameras: Sequence[Camera],
+    *,
+    stride: int = 1,
+    source: Mapping[str, Any] | None = None,
+) -> Scene:
+    """Back-project RGB-D images with known cameras into one colored point cloud.
+
+    This is how tests build exact scenes and how users bring ScanNet-like data.
+
+    Args:
+        images: one RGB image per camera, ``(H, W, 3)`` uint8 (never BGR).
+        depths: one z-depth map per camera in world units, ``(H, W)`` float; pixels with a
+            non-finite or non-positive depth are skipped.
+        cameras: the cameras, whose ``width`` x ``height`` must match their image.
+        stride: keep every ``stride``-th pixel in both directions.
+        source: metadata stored in the scene.
+
+    Returns:
+        A :class:`Scene` with the cameras in the given order.
+
+    Convention:
+        Pixel ``(u, v)`` (integers, pixel centers) with depth ``z`` lands at
+        ``R @ (z * K⁻¹ [u, v, 1]) + t``.
+    """
+    if not (len(images) == len(depths) == len(cameras)) or not cameras:
+        raise InvalidInputError(
+            f"images/depths/cameras: need one of each per view, got "
+            f"{len(images)}/{len(depths)}/{len(cameras)}"
+        )
+    if stride < 1:
+        raise InvalidInputError(f"stride: must be ≥ 1, got {stride}")
+    all_points: list[np.ndarray] = []
+    all_colors: list[np.ndarray] = []
+    for k, (image, depth, camera) in enumerate(zip(images, depths, cameras, strict=True)):
+        size = (camera.height, camera.width)
+        image = check_array(f"images[{k}]", image, (*size, 3))
+        if image.dtype != np.uint8:
+            raise InvalidInputError(f"images[{k}]: expected uint8 RGB, got {image.dtype}")
+        depth = check_array(f"depths[{k}]", depth, size, finite=False).astype(np.float64)
+        v, u = np.mgrid[0 : camera.height : stride, 0 : camera.width : stride]
+        z = depth[v, u]
+        valid = np.isfinite(z) & (z > 0)
+        rays = np.stack([u[valid], v[valid], np.ones(int(valid.sum()))], axis=1)
+        points_cam = (rays @ np.linalg.inv(camera.K).T) * z[valid][:, None]
+        all_points.append(points_cam @ camera.R.T + camera.t)
+        all_colors.append(image[v[valid], u[valid]])
+    return Scene(
+        points=np.concatenate(all_points).astype(np.float32),
+        colors=np.concatenate(all_colors),
+        cameras=tuple(cameras),
+        source=dict(source or {"backend": "rgbd"}),
+    )

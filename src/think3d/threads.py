@@ -1,0 +1,37 @@
+"""Explicit thread counts.
+
+On small shared machines a multi-threaded BLAS can be 100x slower when another core is busy,
+so think3d's command line runs everything on one thread unless told otherwise
+(``--threads`` or ``THINK3D_THREADS``). The render kernels are serial by design.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numba
+from threadpoolctl import threadpool_limits
+
+from think3d.errors import InvalidInputError
+
+__all__ = ["default_threads", "limit_threads"]
+
+_limiter: threadpool_limits | None = None
+
+
+def default_threads() -> int:
+    """``THINK3D_THREADS`` if set, else 1."""
+    value = os.environ.get("THINK3D_THREADS", "1")
+    threads = int(value) if value.strip().isdigit() else 0
+    if threads < 1:
+        raise InvalidInputError(f"THINK3D_THREADS: expected a positive integer, got {value!r}")
+    return threads
+
+
+def limit_threads(threads: int) -> None:
+    """Use ``threads`` threads in BLAS/OpenMP (through threadpoolctl) and in numba."""
+    global _limiter
+    if threads < 1:
+        raise InvalidInputError(f"threads: expected a positive integer, got {threads}")
+    _limiter = threadpool_limits(limits=threads)
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
