@@ -247,8 +247,8 @@ def global_camera(
             as the camera (and its cutaway plane) moving to ``1/s`` of its distance.
         fit_points: if given, ``(M, 3)`` world points; the camera is moved back along its
             optical axis (never forward) until ``fit_fraction`` of them project inside the
-            image in front of the camera, and what lies between it and the orbit position is
-            cut away. ``None`` is the paper-literal orbit.
+            image in front of the camera, and what lies behind the orbit position is cut away
+            (``View.near``). ``None`` is the paper-literal orbit.
         fit_fraction: share of ``fit_points`` that must fit.
 
     Returns:
@@ -267,6 +267,10 @@ def global_camera(
         position = position - distance * camera.forward
     position = center + (position - center) / zoom
     camera = Camera(K=camera.K, R=rotation, t=position, width=camera.width, height=camera.height)
+    # Backing off widens the view but must not add occluders: what lies behind the orbit
+    # position (a room's near wall) is cut away, so the camera sees what the paper-literal
+    # orbit camera has in front of it, with more context around it. Zoom scales the camera
+    # and that plane together about the center, as Eq. 3 scales the scene.
     return View(camera=camera, near=distance / zoom if distance > 0 else None)
 
 

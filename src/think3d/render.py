@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,7 +58,7 @@ class RenderOptions:
         point_size: world-space size of a point; when set, a point at depth z covers
             ``round(fx * point_size / z)`` pixels (clamped to ``[splat, max_splat]``), which
             closes the holes between points when the camera moves close to a surface.
-            ``"auto"`` uses the scene's :attr:`~think3d.scene.Scene.point_spacing` (in
+            ``"auto"`` uses 1.5 x the scene's :attr:`~think3d.scene.Scene.point_spacing` (in
             :func:`render_view`).
         max_splat: largest side of a depth-dependent splat, in pixels.
         background: RGB of empty pixels. Surface pixels of exactly this color are moved by one
@@ -94,6 +95,8 @@ class RenderOptions:
             raise InvalidInputError(f"near: must be > 0, got {self.near}")
 
 
+# Splats slightly larger than the point spacing overlap, so pixel rounding leaves no cracks.
+_AUTO_POINT_SIZE = 1.5
 # render_view grows splats near the camera by default; render_points has no scene to measure.
 _VIEW_DEFAULTS = RenderOptions(point_size="auto")
 
@@ -254,7 +257,7 @@ def render_view(
         near = max(near, view_spec.near)
     point_size = options.point_size
     if point_size == "auto":
-        point_size = scene.point_spacing
+        point_size = _AUTO_POINT_SIZE * scene.point_spacing
     result = _render(
         scene.points,
         scene.colors,
@@ -295,11 +298,15 @@ def draw_camera_glyphs(
     long_side = max(camera.width, camera.height)
     thickness = max(2, round(long_side / 256))
     font_size = max(22, round(long_side * 0.043))
-    labels: list[GlyphLabel] = []
-    for number, glyph_camera in enumerate(scene.cameras, start=1):
+    # The anchor goes last for its lines (drawn on top) and first for its label (best spot).
+    numbers = [n for n in range(1, scene.num_cameras + 1) if n != anchor]
+    if anchor is not None and 1 <= anchor <= scene.num_cameras:
+        numbers.append(anchor)
+    apexes: dict[int, tuple[float, float]] = {}
+    for number in numbers:
         is_anchor = number == anchor
         color = np.asarray(_ANCHOR_COLOR if is_anchor else _CAMERA_COLOR, dtype=np.uint8)
-        apex, corners = _frustum_world(glyph_camera, depth)
+        apex, corners = _frustum_world(scene.cameras[number - 1], depth)
         for start, end in _frustum_edges(apex, corners):
             segment = _clip_to_camera(camera, start, end, near)
             if segment is not None:
@@ -309,8 +316,15 @@ def draw_camera_glyphs(
                 )
         (u, v), z = (value[0] for value in camera.project(apex[None]))
         if z > near and -0.5 <= u < camera.width - 0.5 and -0.5 <= v < camera.height - 0.5:
-            labels.append(_draw_label(image, str(number), u, v, font_size, is_anchor, number))
-    return tuple(labels)
+            apexes[number] = (u, v)
+    labels: list[GlyphLabel] = []
+    for number in reversed(numbers):
+        if number in apexes:
+            u, v = apexes[number]
+            labels.append(
+                _draw_label(image, str(number), u, v, font_size, number == anchor, labels)
+            )
+    return tuple(sorted(labels, key=lambda label: label.camera))
 
 
 def _frustum_world(camera: Camera, depth: float) -> tuple[np.ndarray, np.ndarray]:
@@ -367,16 +381,18 @@ def _draw_label(
     v: float,
     font_size: int,
     is_anchor: bool,
-    number: int,
+    placed: Sequence[GlyphLabel],
 ) -> GlyphLabel:
-    """Black text on a filled box (yellow for the anchor) with a black border, near (u, v)."""
+    """Black text on a filled box (yellow for the anchor) with a black border, near (u, v).
+
+    The box goes up and to the right of the apex; where it would overlap a label already
+    placed (cameras that stand close together), it slides right, then left, then down.
+    """
     mask = _text_mask(text, font_size)
     pad = max(3, font_size // 6)
     box_h, box_w = mask.shape[0] + 2 * pad, mask.shape[1] + 2 * pad
     height, width = image.shape[:2]
-    # Up and to the right of the apex, kept inside the image.
-    left = int(np.clip(round(u) + 4, 0, max(0, width - box_w)))
-    top = int(np.clip(round(v) - 4 - box_h, 0, max(0, height - box_h)))
+    left, top = _free_spot(round(u) + 4, round(v) - 4 - box_h, box_w, box_h, width, height, placed)
     right, bottom = min(width, left + box_w), min(height, top + box_h)
     image[top:bottom, left:right] = 0
     fill = _ANCHOR_COLOR if is_anchor else _CAMERA_COLOR
@@ -385,5 +401,38 @@ def _draw_label(
     visible = mask[: text_region.shape[0], : text_region.shape[1]]
     text_region[visible] = _LABEL_TEXT
     return GlyphLabel(
-        camera=number, left=left, top=top, right=right, bottom=bottom, is_anchor=is_anchor
+        camera=int(text), left=left, top=top, right=right, bottom=bottom, is_anchor=is_anchor
     )
+
+
+def _free_spot(
+    left: int,
+    top: int,
+    box_w: int,
+    box_h: int,
+    width: int,
+    height: int,
+    placed: Sequence[GlyphLabel],
+) -> tuple[int, int]:
+    """The first box position near (left, top), inside the image, that overlaps no label."""
+
+    def clamp(x: int, y: int) -> tuple[int, int]:
+        return (
+            int(np.clip(x, 0, max(0, width - box_w))),
+            int(np.clip(y, 0, max(0, height - box_h))),
+        )
+
+    def free(x: int, y: int) -> bool:
+        return all(
+            x + box_w <= p.left or p.right <= x or y + box_h <= p.top or p.bottom <= y
+            for p in placed
+        )
+
+    step_x, step_y = box_w + 1, box_h + 1
+    for row in range(len(placed) + 1):
+        for shift in range(len(placed) + 1):
+            for sign in (1, -1):
+                x, y = clamp(left + sign * shift * step_x, top + row * step_y)
+                if free(x, y):
+                    return x, y
+    return clamp(left, top)
