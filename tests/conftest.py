@@ -34,15 +34,20 @@ AHEAD_LEFT = (230, 0, 230)
 def sense_boxes() -> list[Box]:
     """Camera 1 at the origin looks along +z (y down): red to its right, blue to its left,
     green above, a white box ahead (its right face cyan, its left face magenta), a floor
-    below, a wall far ahead. The red box's top face is orange. Most of the scene lies ahead, so camera 1 stands well off its center."""
+    below, a wall far ahead. The red box's top face is orange. Most of the scene lies ahead,
+    so camera 1 stands well off its center."""
     return [
         Box((-6, 1.0, -3), (6, 1.2, 9), color=FLOOR),
         Box((-6, -4.0, 8), (6, 1.0, 9), color=WALL),
         Box((1.2, -0.3, -0.5), (2.0, 1.0, 0.5), color=RED, face_colors={"-y": RED_TOP}),
         Box((-2.0, -0.3, -0.5), (-1.2, 1.0, 0.5), color=BLUE),
         Box((-0.5, -2.4, -0.5), (0.5, -1.6, 0.5), color=GREEN),
-        Box((-0.6, -0.8, 2.5), (0.6, 1.0, 3.5), color=AHEAD,
-            face_colors={"+x": AHEAD_RIGHT, "-x": AHEAD_LEFT}),
+        Box(
+            (-0.6, -0.8, 2.5),
+            (0.6, 1.0, 3.5),
+            color=AHEAD,
+            face_colors={"+x": AHEAD_RIGHT, "-x": AHEAD_LEFT},
+        ),
     ]
 
 
@@ -52,8 +57,8 @@ def sense_cameras(size: int = 96) -> list[Camera]:
     wide = pinhole(size, size, fov_deg=120.0)
     origin = np.zeros(3)
     rig = [
-        (origin, (0, 0, 1), (0, 1, 0)),   # 1: ahead (+z)
-        (origin, (1, 0, 0), (0, 1, 0)),   # 2: right (+x)
+        (origin, (0, 0, 1), (0, 1, 0)),  # 1: ahead (+z)
+        (origin, (1, 0, 0), (0, 1, 0)),  # 2: right (+x)
         (origin, (-1, 0, 0), (0, 1, 0)),  # 3: left
         (origin, (0, -1, 0), (0, 0, 1)),  # 4: up (−y)
         (np.array([0.0, -3.0, 3.0]), (0, 4.0, 0), (0, 0, -1)),  # 5: overhead, looking down
@@ -78,8 +83,9 @@ def shades(rgb: tuple[int, int, int]) -> np.ndarray:
     from think3d.synthetic import _SHADE
 
     return np.unique(
-        np.clip(np.round(np.asarray(rgb) * np.array(sorted(set(_SHADE.values())))[:, None]),
-                0, 255).astype(np.uint8),
+        np.clip(
+            np.round(np.asarray(rgb) * np.array(sorted(set(_SHADE.values())))[:, None]), 0, 255
+        ).astype(np.uint8),
         axis=0,
     )
 

@@ -34,10 +34,18 @@ def reference_render(
     z = rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz + translation[2]
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_z = 1.0 / z
-        u = fx * (rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz
-                  + translation[0]) * inv_z + cx
-        v = fy * (rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz
-                  + translation[1]) * inv_z + cy
+        u = (
+            fx
+            * (rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz + translation[0])
+            * inv_z
+            + cx
+        )
+        v = (
+            fy
+            * (rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz + translation[1])
+            * inv_z
+            + cy
+        )
     keep = (z > near) & (u >= -0.5) & (u < width - 0.5) & (v >= -0.5) & (v < height - 0.5)
     index = np.nonzero(keep)[0]
     col = (u[keep] + 0.5).astype(np.int64)

@@ -20,8 +20,9 @@ from .reference_renderer import reference_render
 
 
 def camera_at_origin(width: int = 64, height: int = 48, fov: float = 60.0) -> Camera:
-    return Camera(K=pinhole(width, height, fov), R=np.eye(3), t=np.zeros(3), width=width,
-                  height=height)
+    return Camera(
+        K=pinhole(width, height, fov), R=np.eye(3), t=np.zeros(3), width=width, height=height
+    )
 
 
 def random_cloud(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -42,8 +43,9 @@ def test_kernel_matches_reference_pixel_for_pixel(seed: int, splat: int, point_s
     camera = camera_at_origin(71, 53)
     options = RenderOptions(splat=splat, point_size=point_size or None, max_splat=7)
     result = render_points(points, colors, camera, options=options)
-    image, index = reference_render(points, colors, camera, splat=splat, point_size=point_size,
-                                    max_splat=7)
+    image, index = reference_render(
+        points, colors, camera, splat=splat, point_size=point_size, max_splat=7
+    )
     np.testing.assert_array_equal(result.index, index)
     np.testing.assert_array_equal(result.image, image)
 
@@ -65,8 +67,12 @@ def test_near_point_occludes_far_point_regardless_of_order():
 def test_splat_covers_a_square_of_the_given_side(splat: int):
     camera = camera_at_origin(41, 41)
     # A point exactly on the principal point lands in the center pixel (20, 20).
-    result = render_points(np.array([[0, 0, 3.0]], np.float32), np.array([[9, 9, 9]], np.uint8),
-                           camera, options=RenderOptions(splat=splat))
+    result = render_points(
+        np.array([[0, 0, 3.0]], np.float32),
+        np.array([[9, 9, 9]], np.uint8),
+        camera,
+        options=RenderOptions(splat=splat),
+    )
     rows, cols = np.nonzero(result.mask)
     assert result.mask.sum() == splat * splat
     assert rows.min() == 20 - splat // 2 and rows.max() == 20 + splat // 2
@@ -83,8 +89,11 @@ def test_points_behind_the_camera_and_outside_the_fov_are_culled():
 
 @pytest.mark.parametrize(
     "points",
-    [np.zeros((0, 3), np.float32), np.array([[0, 0, 2.0]], np.float32),
-     np.array([[0, 0, -1.0], [1, 1, -3.0]], np.float32)],
+    [
+        np.zeros((0, 3), np.float32),
+        np.array([[0, 0, 2.0]], np.float32),
+        np.array([[0, 0, -1.0], [1, 1, -3.0]], np.float32),
+    ],
     ids=["empty", "one-point", "all-behind"],
 )
 def test_degenerate_clouds_give_a_valid_background_image(points: np.ndarray):
@@ -146,8 +155,17 @@ def test_rgbd_round_trip_reproduces_the_input_image():
     camera = Camera(K=pinhole(120, 90, 80.0), R=np.eye(3), t=np.zeros(3), width=120, height=90)
     image, depth = raycast(boxes, camera)
     scene = scene_from_rgbd([image], [depth], [camera])
-    result = render_view(scene, 1, "global", 0, 0, (120, 90), view=ViewOptions(back_off=False),
-                         options=RenderOptions(splat=1), glyphs=False)
+    result = render_view(
+        scene,
+        1,
+        "global",
+        0,
+        0,
+        (120, 90),
+        view=ViewOptions(back_off=False),
+        options=RenderOptions(splat=1),
+        glyphs=False,
+    )
     valid = np.isfinite(depth)  # pixels that saw a surface
     assert valid.mean() > 0.3
     assert result.mask[valid].mean() >= 0.95
@@ -157,8 +175,16 @@ def test_rgbd_round_trip_reproduces_the_input_image():
     psnr = 10 * np.log10(255**2 / max(error.mean(), 1e-12))
     assert psnr >= 30
     # The paper-literal ego view with the anchor's own intrinsics is the same image.
-    ego = render_view(scene, 1, "ego", 0, 0, (120, 90), view=ViewOptions(ego_fov_deg=None),
-                      options=RenderOptions(splat=1))
+    ego = render_view(
+        scene,
+        1,
+        "ego",
+        0,
+        0,
+        (120, 90),
+        view=ViewOptions(ego_fov_deg=None),
+        options=RenderOptions(splat=1),
+    )
     np.testing.assert_array_equal(ego.image, result.image)
 
 
@@ -170,8 +196,11 @@ def test_depth_dependent_splats_close_holes_when_zooming_in():
     scene, _ = rgbd_wall_scene()
     view = ViewOptions(zoom=4.0, back_off=False)
     holes = {
-        name: hole_fraction(render_view(scene, 1, "global", 0, 0, (96, 72), view=view,
-                                        options=options, glyphs=False))
+        name: hole_fraction(
+            render_view(
+                scene, 1, "global", 0, 0, (96, 72), view=view, options=options, glyphs=False
+            )
+        )
         for name, options in {
             "1px": RenderOptions(splat=1),
             "3px": RenderOptions(splat=3),
@@ -188,8 +217,12 @@ def test_depth_dependent_splats_close_holes_when_zooming_in():
 
 def test_point_size_auto_needs_a_scene():
     with pytest.raises(InvalidInputError, match="auto"):
-        render_points(np.zeros((1, 3)), np.zeros((1, 3), np.uint8), camera_at_origin(),
-                      options=RenderOptions(point_size="auto"))
+        render_points(
+            np.zeros((1, 3)),
+            np.zeros((1, 3), np.uint8),
+            camera_at_origin(),
+            options=RenderOptions(point_size="auto"),
+        )
 
 
 def test_global_views_label_every_visible_camera(sense_scene):

@@ -390,7 +390,10 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
             Camera.from_c2w(intrinsics[k], c2w[k], int(sizes[k, 0]), int(sizes[k, 1]))
             for k in range(dims["T"])
         )
-        source = json.loads(str(data["source"])) if "source" in data else {}
+        try:
+            source = json.loads(str(data["source"])) if "source" in data else {}
+        except json.JSONDecodeError as exc:
+            raise SceneFileError(f"source: not valid JSON metadata ({exc})") from exc
         return Scene(
             points=check_array("points", data["points"], ("N", 3), error=SceneFileError),
             colors=data["colors"],
