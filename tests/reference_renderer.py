@@ -26,33 +26,40 @@ def reference_render(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Returns ``(image (H, W, 3) uint8, index (H, W) int32)``."""
     height, width = camera.height, camera.width
+    # The kernel's float32 parameters and expression order, so rounding agrees bit for bit.
     rotation = camera.R.T
-    translation = -rotation @ camera.t
-    fx, fy, cx, cy = camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]
-    p = points.astype(np.float64)
+    params = np.concatenate(
+        [
+            rotation.ravel(),
+            -rotation @ camera.t,
+            [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2], near],
+        ]
+    ).astype(np.float32)
+    r = params[:9].reshape(3, 3)
+    t = params[9:12]
+    fx, fy, cx, cy, near32 = params[12:]
+    p = np.asarray(points, dtype=np.float32)
     px, py, pz = p[:, 0], p[:, 1], p[:, 2]
-    z = rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz + translation[2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_z = 1.0 / z
-        u = (
-            fx
-            * (rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz + translation[0])
-            * inv_z
-            + cx
-        )
-        v = (
-            fy
-            * (rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz + translation[1])
-            * inv_z
-            + cy
-        )
-    keep = (z > near) & (u >= -0.5) & (u < width - 0.5) & (v >= -0.5) & (v < height - 0.5)
+    z = r[2, 0] * px + r[2, 1] * py + r[2, 2] * pz + t[2]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv_z = np.float32(1.0) / z
+        u = fx * (r[0, 0] * px + r[0, 1] * py + r[0, 2] * pz + t[0]) * inv_z + cx
+        v = fy * (r[1, 0] * px + r[1, 1] * py + r[1, 2] * pz + t[1]) * inv_z + cy
+    half = np.float32(0.5)
+    keep = (
+        (z > near32)
+        & (u >= -half)
+        & (u < np.float32(width - 0.5))
+        & (v >= -half)
+        & (v < np.float32(height - 0.5))
+    )
     index = np.nonzero(keep)[0]
-    col = (u[keep] + 0.5).astype(np.int64)
-    row = (v[keep] + 0.5).astype(np.int64)
-    depth = z[keep].astype(np.float32)
+    col = (u[keep] + half).astype(np.int64)
+    row = (v[keep] + half).astype(np.int64)
+    depth = z[keep]
     if point_size > 0:
-        side = (point_size * max(fx, fy) / depth + 0.5).astype(np.int64)
+        size_focal = point_size * max(camera.K[0, 0], camera.K[1, 1])
+        side = (size_focal / depth.astype(np.float64) + 0.5).astype(np.int64)
         side = np.clip(side, splat, max_splat)
     else:
         side = np.full(len(index), splat)

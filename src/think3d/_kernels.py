@@ -1,18 +1,25 @@
 """Numba kernels of the point renderer. Private: callers in ``render.py`` validate the inputs.
 
-The splatting is done in two passes, which is exact and much faster than stamping a square per
-point:
+Each pixel holds one int64 *key*, ``(float32 bits of depth) << 32 | point index``. Depths are
+positive, so their bit patterns order like the numbers, and the smallest key is the nearest
+point, ties going to the lower index: one compare and one store per test. The splatting runs
+in passes that are exact and much faster than stamping a square per point:
 
 1. ``zbuffer_centers``: every point is projected to its *center pixel* and a one-pixel z-buffer
-   keeps, per pixel, the nearest point (ties: the lower index). One random write per point.
-2. ``splat_centers``: every occupied pixel stamps a square of the winner's splat size into the
-   output buffers, again keeping the nearest (then lower-index) point.
+   keeps the smallest key. Points come in chunks: a branch-free, vectorised loop projects a
+   chunk (float32, structure-of-arrays input), then a scalar loop scatters it; culled points
+   go to a scratch slot past the image.
+2. ``min_filter``: a square splat of fixed side is a separable minimum filter of the keys.
+3. ``stamp_larger``: depth-dependent splats: pixels whose side exceeds the fixed one stamp
+   their larger square.
+4. ``resolve``: keys become depth, index and color.
 
 For pixel p, a point covers p when p lies in the square around the point's center pixel; the
 winner among all covering points is the minimum of the per-center-pixel winners, because a
 point that loses its center pixel to a nearer one is covered by that nearer point's square
-(splat sizes never grow with depth). The kernels are serial (``cache=True``, no ``parallel``):
-on small machines a second thread is often busy, and one core already meets the budget.
+(splat sizes never grow with depth, and squares of growing side are nested). The kernels are
+serial (``cache=True``, no ``parallel``): on small machines a second thread is often busy, and
+one core already meets the budget.
 """
 
 from __future__ import annotations
@@ -20,110 +27,160 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+EMPTY_KEY = np.int64(np.iinfo(np.int64).max)
+_CHUNK = 4096
+_INDEX_MASK = np.int64(0xFFFFFFFF)
 
-@numba.njit(cache=True, nogil=True, fastmath=False)
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def zbuffer_centers(
-    points: np.ndarray,
-    w2c_rotation: np.ndarray,
-    w2c_translation: np.ndarray,
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    near: float,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    zs: np.ndarray,
+    params: np.ndarray,
+    width: int,
+    height: int,
+    keys: np.ndarray,
+) -> None:
+    """Pass 1: smallest key per center pixel.
+
+    Args:
+        xs, ys, zs: world coordinates, ``(N,)`` float32 each.
+        params: ``(17,)`` float32: world-to-camera rotation (row-major, 9), translation (3),
+            fx, fy, cx, cy, near.
+        keys: ``(height * width + 1,)`` int64 filled with ``EMPTY_KEY``; the last slot is
+            scratch for culled points.
+    """
+    r00, r01, r02 = params[0], params[1], params[2]
+    r10, r11, r12 = params[3], params[4], params[5]
+    r20, r21, r22 = params[6], params[7], params[8]
+    t0, t1, t2 = params[9], params[10], params[11]
+    fx, fy, cx, cy, near = params[12], params[13], params[14], params[15], params[16]
+    low = np.float32(-0.5)
+    half = np.float32(0.5)
+    one = np.float32(1.0)
+    u_max = np.float32(width - 0.5)
+    v_max = np.float32(height - 0.5)
+    scratch = np.int32(height * width)
+    row_stride = np.int32(width)
+    pixels = np.empty(_CHUNK, np.int32)
+    depths = np.empty(_CHUNK, np.float32)
+    depth_bits = depths.view(np.int32)
+    n = xs.shape[0]
+    for start in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - start)
+        # Branch-free so that LLVM vectorises it; NaN fails every comparison and is culled.
+        for j in range(m):
+            px = xs[start + j]
+            py = ys[start + j]
+            pz = zs[start + j]
+            z = r20 * px + r21 * py + r22 * pz + t2
+            inv_z = one / z
+            u = fx * (r00 * px + r01 * py + r02 * pz + t0) * inv_z + cx
+            v = fy * (r10 * px + r11 * py + r12 * pz + t1) * inv_z + cy
+            keep = (z > near) & (u >= low) & (u < u_max) & (v >= low) & (v < v_max)
+            col = np.int32(min(max(u + half, np.float32(0.0)), u_max))
+            row = np.int32(min(max(v + half, np.float32(0.0)), v_max))
+            pixels[j] = row * row_stride + col if keep else scratch
+            depths[j] = z
+        # An unconditional min-store: consecutive points often share a pixel, and a branch on
+        # "is it nearer" would be mispredicted about half the time.
+        for j in range(m):
+            key = (np.int64(depth_bits[j]) << 32) | np.int64(start + j)
+            p = pixels[j]
+            keys[p] = min(key, keys[p])
+
+
+@numba.njit(cache=True, nogil=True)
+def min_filter(keys: np.ndarray, out: np.ndarray, side: int, scratch: np.ndarray) -> None:
+    """Pass 2: ``out`` = minimum of ``keys`` (H, W) over the splat square of ``side``.
+
+    A point at pixel p covers ``p + [-(side // 2), side - 1 - side // 2]`` per axis, so pixel q
+    takes the minimum over ``q - hi .. q - lo``. Rows first into ``scratch``, then columns.
+    """
+    height, width = keys.shape
+    lo = -(side // 2)
+    hi = side - 1 - side // 2
+    for r in range(height):
+        for c in range(width):
+            best = EMPTY_KEY
+            for d in range(-hi, -lo + 1):
+                cc = c + d
+                if 0 <= cc < width and keys[r, cc] < best:
+                    best = keys[r, cc]
+            scratch[r, c] = best
+    for r in range(height):
+        for c in range(width):
+            out[r, c] = EMPTY_KEY
+        for d in range(-hi, -lo + 1):
+            rr = r + d
+            if 0 <= rr < height:
+                for c in range(width):
+                    value = scratch[rr, c]
+                    if value < out[r, c]:
+                        out[r, c] = value
+
+
+@numba.njit(cache=True, nogil=True)
+def stamp_larger(
+    centers: np.ndarray, out: np.ndarray, splat: int, size_focal: float, max_splat: int
+) -> None:
+    """Pass 3: where ``round(size_focal / z)`` (clamped to ``max_splat``) exceeds ``splat``,
+    stamp the center pixel's key over its larger square in ``out``."""
+    height, width = centers.shape
+    depth_bits = np.empty(1, np.int32)
+    depth = depth_bits.view(np.float32)
+    # Only depths below size_focal / (splat + 0.5) can exceed the fixed side; comparing keys
+    # against that depth (with a little slack) skips the division for all other pixels.
+    depth[0] = np.float32(size_focal / (splat + 0.5) * (1.0 + 1e-5))
+    threshold = (np.int64(depth_bits[0]) + 1) << 32
+    for row in range(height):
+        for col in range(width):
+            key = centers[row, col]
+            if key >= threshold:  # far, or EMPTY_KEY
+                continue
+            depth_bits[0] = np.int32(key >> 32)
+            side = min(int(size_focal / depth[0] + 0.5), max_splat)
+            if side <= splat:
+                continue
+            low = -(side // 2)
+            high = side - 1 - side // 2
+            for r in range(max(row + low, 0), min(row + high, height - 1) + 1):
+                for c in range(max(col + low, 0), min(col + high, width - 1) + 1):
+                    if key < out[r, c]:
+                        out[r, c] = key
+
+
+@numba.njit(cache=True, nogil=True)
+def resolve(
+    keys: np.ndarray,
+    colors: np.ndarray,
+    background: np.ndarray,
+    image: np.ndarray,
     depth: np.ndarray,
     index: np.ndarray,
 ) -> None:
-    """Pass 1: nearest point per center pixel. ``depth`` (H, W) float32 = inf, ``index`` = -1."""
-    height, width = depth.shape
-    r00, r01, r02 = w2c_rotation[0, 0], w2c_rotation[0, 1], w2c_rotation[0, 2]
-    r10, r11, r12 = w2c_rotation[1, 0], w2c_rotation[1, 1], w2c_rotation[1, 2]
-    r20, r21, r22 = w2c_rotation[2, 0], w2c_rotation[2, 1], w2c_rotation[2, 2]
-    t0, t1, t2 = w2c_translation[0], w2c_translation[1], w2c_translation[2]
-    u_max = width - 0.5
-    v_max = height - 0.5
-    for i in range(points.shape[0]):
-        px = np.float64(points[i, 0])
-        py = np.float64(points[i, 1])
-        pz = np.float64(points[i, 2])
-        z = r20 * px + r21 * py + r22 * pz + t2
-        if not z > near:  # also rejects NaN
-            continue
-        inv_z = 1.0 / z
-        u = fx * (r00 * px + r01 * py + r02 * pz + t0) * inv_z + cx
-        if not (u >= -0.5 and u < u_max):
-            continue
-        v = fy * (r10 * px + r11 * py + r12 * pz + t1) * inv_z + cy
-        if not (v >= -0.5 and v < v_max):
-            continue
-        col = int(u + 0.5)
-        row = int(v + 0.5)
-        zf = np.float32(z)
-        # Strictly nearer wins; equal depth keeps the earlier (lower-index) point.
-        if zf < depth[row, col]:
-            depth[row, col] = zf
-            index[row, col] = i
-
-
-@numba.njit(cache=True, nogil=True)
-def splat_centers(
-    center_depth: np.ndarray,
-    center_index: np.ndarray,
-    splat: int,
-    world_size_focal: float,
-    max_splat: int,
-    out_depth: np.ndarray,
-    out_index: np.ndarray,
-) -> None:
-    """Pass 2: stamp each occupied center pixel as a square.
-
-    The side is ``splat`` pixels, or, when ``world_size_focal > 0``, ``round(world_size_focal /
-    z)`` clamped to ``[splat, max_splat]`` (depth-dependent splats: a world-space point size).
-    """
-    height, width = center_depth.shape
-    for row in range(height):
-        for col in range(width):
-            i = center_index[row, col]
-            if i < 0:
-                continue
-            z = center_depth[row, col]
-            side = splat
-            if world_size_focal > 0.0:
-                side = int(world_size_focal / z + 0.5)
-                side = min(max(side, splat), max_splat)
-            low = -(side // 2)
-            high = side - 1 - side // 2
-            r0 = max(row + low, 0)
-            r1 = min(row + high, height - 1)
-            c0 = max(col + low, 0)
-            c1 = min(col + high, width - 1)
-            for r in range(r0, r1 + 1):
-                for c in range(c0, c1 + 1):
-                    d = out_depth[r, c]
-                    if z < d or (z == d and i < out_index[r, c]):
-                        out_depth[r, c] = z
-                        out_index[r, c] = i
-
-
-@numba.njit(cache=True, nogil=True)
-def gather_colors(
-    index: np.ndarray, colors: np.ndarray, background: np.ndarray, image: np.ndarray
-) -> None:
-    """Fill ``image`` (H, W, 3) uint8 from the winning point of each pixel.
+    """Pass 4: keys (H, W) to ``image`` (H, W, 3) uint8, ``depth`` float32, ``index`` int32.
 
     A surface color equal to the background is moved by one level, so that background pixels
     are exactly the empty ones and cannot be mistaken for a surface.
     """
-    height, width = index.shape
+    height, width = keys.shape
+    depth_bits = depth.view(np.int32)
     b0, b1, b2 = background[0], background[1], background[2]
     for row in range(height):
         for col in range(width):
-            i = index[row, col]
-            if i < 0:
+            key = keys[row, col]
+            if key == EMPTY_KEY:
                 image[row, col, 0] = b0
                 image[row, col, 1] = b1
                 image[row, col, 2] = b2
+                depth[row, col] = np.inf
+                index[row, col] = -1
                 continue
+            i = np.int32(key & _INDEX_MASK)
+            index[row, col] = i
+            depth_bits[row, col] = np.int32(key >> 32)
             c0, c1, c2 = colors[i, 0], colors[i, 1], colors[i, 2]
             if c0 == b0 and c1 == b1 and c2 == b2:
                 c0 = c0 + 1 if c0 < 255 else c0 - 1

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -172,9 +173,11 @@ def render_points(
     point_size = options.point_size
     if point_size == "auto":
         raise InvalidInputError("point_size: 'auto' needs a scene; use render_view or a number")
+    if len(points_world) >= 2**31:
+        raise InvalidInputError("points_world: at most 2**31 - 1 points can be rendered")
     near = options.near if options.near is not None else 1e-6
     return _render(
-        np.ascontiguousarray(points_world, dtype=np.float32),
+        np.ascontiguousarray(points_world.T, dtype=np.float32),
         np.ascontiguousarray(colors),
         camera,
         options,
@@ -183,39 +186,60 @@ def render_points(
     )
 
 
+_workspaces = threading.local()
+
+
+def _workspace(height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Key buffers reused between renders of one size in one thread.
+
+    Fresh multi-megabyte arrays cost page faults on every render (about a millisecond at
+    512²); results never alias these buffers.
+    """
+    cached = getattr(_workspaces, "buffers", None)
+    if cached is None or cached[1].shape != (height, width):
+        keys = np.empty(height * width + 1, dtype=np.int64)
+        cached = (keys, np.empty((height, width), np.int64), np.empty((height, width), np.int64))
+        _workspaces.buffers = cached
+    return cached
+
+
 def _render(
-    points: np.ndarray,
+    points_by_axis: np.ndarray,
     colors: np.ndarray,
     camera: Camera,
     options: RenderOptions,
     near: float,
     point_size: float,
 ) -> RenderResult:
+    """Run the kernels; ``points_by_axis`` is ``(3, N)`` float32 C-contiguous (x, y, z rows)."""
     height, width = camera.height, camera.width
-    w2c_rotation = np.ascontiguousarray(camera.R.T)
-    w2c_translation = -w2c_rotation @ camera.t
-    fx, fy, cx, cy = camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]
-    center_depth = np.full((height, width), np.inf, dtype=np.float32)
-    center_index = np.full((height, width), -1, dtype=np.int32)
-    _kernels.zbuffer_centers(
-        points, w2c_rotation, w2c_translation, fx, fy, cx, cy, near, center_depth, center_index
-    )
-    if options.splat == 1 and point_size <= 0.0:
-        depth, index = center_depth, center_index
+    w2c_rotation = camera.R.T
+    params = np.concatenate(
+        [
+            w2c_rotation.ravel(),
+            -w2c_rotation @ camera.t,
+            [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2], near],
+        ]
+    ).astype(np.float32)
+    keys, splatted, scratch = _workspace(height, width)
+    keys.fill(_kernels.EMPTY_KEY)
+    xs, ys, zs = points_by_axis
+    _kernels.zbuffer_centers(xs, ys, zs, params, width, height, keys)
+    centers = keys[:-1].reshape(height, width)
+    if options.splat == 1:
+        splatted[:] = centers
     else:
-        depth = np.full((height, width), np.inf, dtype=np.float32)
-        index = np.full((height, width), -1, dtype=np.int32)
-        _kernels.splat_centers(
-            center_depth,
-            center_index,
-            int(options.splat),
-            point_size * max(fx, fy),
-            int(options.max_splat),
-            depth,
-            index,
+        _kernels.min_filter(centers, splatted, int(options.splat), scratch)
+    if point_size > 0.0:
+        size_focal = point_size * max(camera.K[0, 0], camera.K[1, 1])
+        _kernels.stamp_larger(
+            centers, splatted, int(options.splat), size_focal, int(options.max_splat)
         )
     image = np.empty((height, width, 3), dtype=np.uint8)
-    _kernels.gather_colors(index, colors, np.asarray(options.background, dtype=np.uint8), image)
+    depth = np.empty((height, width), dtype=np.float32)
+    index = np.empty((height, width), dtype=np.int32)
+    background = np.asarray(options.background, dtype=np.uint8)
+    _kernels.resolve(splatted, colors, background, image, depth, index)
     return RenderResult(image=image, depth=depth, index=index, camera=camera)
 
 
@@ -259,7 +283,7 @@ def render_view(
     if point_size == "auto":
         point_size = _AUTO_POINT_SIZE * scene.point_spacing
     result = _render(
-        scene.points,
+        scene.points_by_axis,
         scene.colors,
         render_camera,
         options,

@@ -33,7 +33,7 @@ _ROTATION_TOLERANCE = 1e-3
 # Cap on the points used for robust statistics (center, fit); a fixed stride keeps it exact and
 # deterministic while costing a few milliseconds on millions of points.
 _STATS_SAMPLE = 200_000
-_FIT_SAMPLE = 20_000
+_FIT_SAMPLE = 5_000
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -253,6 +253,11 @@ class Scene:
         return self.cameras[int(number) - 1]
 
     @functools.cached_property
+    def points_by_axis(self) -> np.ndarray:
+        """The points as ``(3, N)`` float32 rows x, y, z (the renderer's vectorisable layout)."""
+        return _frozen(self.points.T)
+
+    @functools.cached_property
     def stats_sample(self) -> np.ndarray:
         """A deterministic, evenly strided subset of at most 200,000 points, ``(M, 3)`` float32."""
         stride = max(1, -(-self.num_points // _STATS_SAMPLE))
@@ -260,7 +265,7 @@ class Scene:
 
     @functools.cached_property
     def fit_sample(self) -> np.ndarray:
-        """A smaller strided subset (at most ~20,000 points) for per-view fitting, ``(M, 3)``."""
+        """A smaller strided subset (at most ~5,000 points) for per-view fitting, ``(M, 3)``."""
         return self.stats_sample[:: max(1, -(-len(self.stats_sample) // _FIT_SAMPLE))]
 
     @functools.cached_property
