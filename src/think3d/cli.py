@@ -101,17 +101,24 @@ def views(
     scene_path: SceneArgument,
     output_path: Annotated[Path, typer.Option("--output", "-o", help="Sheet image to write.")],
     tile: Annotated[int, typer.Option(help="Long side of each view in pixels.")] = 256,
+    camera: Annotated[
+        list[int] | None, typer.Option(help="Camera rows to include (repeatable; default all).")
+    ] = None,
 ) -> None:
     """Write a contact sheet: for each camera, ego left/right/up and global left/right/top-down."""
     from think3d.viz.sheet import CANONICAL_VIEWS, contact_sheet
 
     scene = load_scene(scene_path)
+    rows = camera or list(range(1, scene.num_cameras + 1))
+    for number in rows:
+        scene.camera(number)  # a clear error for a wrong number before any rendering
     with _progress() as progress:
-        task = progress.add_task("rendering views", total=scene.num_cameras * len(CANONICAL_VIEWS))
-        sheet = contact_sheet(scene, tile=tile, on_tile=lambda: progress.advance(task))
+        task = progress.add_task("rendering views", total=len(rows) * len(CANONICAL_VIEWS))
+        sheet = contact_sheet(scene, tile=tile, cameras=rows,
+                              on_tile=lambda: progress.advance(task))
     save_image(sheet, output_path)
     output.print(
-        f"[green]wrote[/] {output_path}  ({scene.num_cameras} cameras x "
+        f"[green]wrote[/] {output_path}  ({len(rows)} camera rows x "
         f"{len(CANONICAL_VIEWS)} views)"
     )
 

@@ -44,6 +44,7 @@ def contact_sheet(
     scene: Scene,
     *,
     tile: int = 256,
+    cameras: Sequence[int] | None = None,
     views: Sequence[CanonicalView] = CANONICAL_VIEWS,
     view_options: ViewOptions | None = None,
     render_options: RenderOptions | None = None,
@@ -54,6 +55,7 @@ def contact_sheet(
     Args:
         scene: the scene.
         tile: long side of each view in pixels.
+        cameras: 1-based camera numbers, one row each; default: every camera.
         views: the columns.
         view_options: passed to :func:`~think3d.render.render_view`.
         render_options: passed to :func:`~think3d.render.render_view`.
@@ -65,7 +67,7 @@ def contact_sheet(
     font_size = max(12, tile // 18)
     caption_height = int(font_size * 1.6)
     rows = []
-    for number in range(1, scene.num_cameras + 1):
+    for number in cameras or range(1, scene.num_cameras + 1):
         tiles = []
         for view in views:
             result = render_view(
