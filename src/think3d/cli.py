@@ -114,12 +114,12 @@ def views(
         scene.camera(number)  # a clear error for a wrong number before any rendering
     with _progress() as progress:
         task = progress.add_task("rendering views", total=len(rows) * len(CANONICAL_VIEWS))
-        sheet = contact_sheet(scene, tile=tile, cameras=rows,
-                              on_tile=lambda: progress.advance(task))
+        sheet = contact_sheet(
+            scene, tile=tile, cameras=rows, on_tile=lambda: progress.advance(task)
+        )
     save_image(sheet, output_path)
     output.print(
-        f"[green]wrote[/] {output_path}  ({len(rows)} camera rows x "
-        f"{len(CANONICAL_VIEWS)} views)"
+        f"[green]wrote[/] {output_path}  ({len(rows)} camera rows x {len(CANONICAL_VIEWS)} views)"
     )
 
 
@@ -138,6 +138,63 @@ def demo_scene(
     output.print(
         f"[green]wrote[/] {output_path}  ({scene.num_points:,} points, {scene.num_cameras} cameras)"
     )
+
+
+@app.command("reconstruct")
+def reconstruct_command(
+    images: Annotated[
+        list[Path] | None, typer.Argument(help="Input images, in camera order (camera 1 first).")
+    ] = None,
+    output_path: Annotated[
+        Path, typer.Option("--output", "-o", help="Scene .npz to write.")
+    ] = Path("scene.npz"),
+    video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
+    frames: Annotated[int, typer.Option(help="Frames to sample from --video.")] = 7,
+    backend: Annotated[str, typer.Option(help="'pi3' (learned) or 'colmap' (classical).")] = "pi3",
+    weights: Annotated[
+        Path | None, typer.Option(help="Pi3 model.safetensors (else THINK3D_PI3_WEIGHTS / hub).")
+    ] = None,
+    device: Annotated[str, typer.Option(help="'auto', 'cpu', 'cuda', 'cuda:1', ...")] = "auto",
+    conf_threshold: Annotated[float, typer.Option(help="Keep sigmoid(conf) above this.")] = 0.1,
+    max_points: Annotated[int, typer.Option(help="Cap on the points kept.")] = 1_000_000,
+    cache: Annotated[bool, typer.Option(help="Read and fill the reconstruction cache.")] = True,
+    cache_dir: Annotated[
+        Path | None, typer.Option(help="Cache folder (default THINK3D_CACHE_DIR or ~/.cache).")
+    ] = None,
+) -> None:
+    """Reconstruct images (or video frames) into a scene: points, colors, one camera each."""
+    from think3d.recon import ReconstructionSettings, SceneCache, create_backend, reconstruct
+    from think3d.recon.preprocess import load_images, sample_video_frames
+    from think3d.threads import current_threads
+
+    if bool(images) == (video is not None):
+        raise Think3DError("pass either IMAGES... or --video FILE (with --frames N)")
+    settings = ReconstructionSettings(conf_threshold=conf_threshold, max_points=max_points)
+    with console.status("loading images") as status:
+        inputs = sample_video_frames(video, frames) if video else load_images(images or [])
+        status.update("preparing the backend")
+        options: dict[str, object] = {"threads": current_threads()}
+        if backend == "pi3":
+            options |= {"weights": weights, "device": device}
+        reconstructor = create_backend(backend, **options)
+        result = reconstruct(
+            inputs,
+            reconstructor,
+            settings=settings,
+            cache=SceneCache(cache_dir) if cache else None,
+            progress=lambda stage: status.update(f"{backend}: {stage}"),
+        )
+    result.scene.save(output_path)
+    table = Table(
+        title=f"{output_path}: {result.scene.num_points:,} points, "
+        f"{result.scene.num_cameras} cameras ({backend}, cache "
+        f"{'hit' if result.cache_hit else 'miss'})"
+    )
+    table.add_column("stage")
+    table.add_column("seconds", justify="right")
+    for stage, seconds in result.seconds.items():
+        table.add_row(stage, f"{seconds:.3f}")
+    output.print(table)
 
 
 @app.command()

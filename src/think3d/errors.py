@@ -8,6 +8,10 @@ Errors are split by fault (see docs/architecture.md):
 * :class:`SceneFileError` means a scene file could not be read or failed validation.
 * :class:`MissingDependencyError` means an optional backend is not installed; the message holds
   the exact ``pip install`` line.
+* :class:`MissingWeightsError` means model weights could not be found; the message says where
+  to get them and how to point think3d at them.
+* :class:`ReconstructionError` means a backend ran but produced no usable scene (COLMAP could
+  not register the views, nothing passed the confidence filter); the message suggests the fix.
 
 Every error message is one line that says what is wrong and, where there is one, the fix.
 """
@@ -17,6 +21,8 @@ from __future__ import annotations
 __all__ = [
     "InvalidInputError",
     "MissingDependencyError",
+    "MissingWeightsError",
+    "ReconstructionError",
     "SceneFileError",
     "Think3DError",
 ]
@@ -36,3 +42,11 @@ class SceneFileError(InvalidInputError):
 
 class MissingDependencyError(Think3DError, ImportError):
     """An optional dependency is missing; the message says which ``pip install`` fixes it."""
+
+
+class MissingWeightsError(Think3DError, FileNotFoundError):
+    """Model weights are not available locally; the message says how to get them."""
+
+
+class ReconstructionError(Think3DError):
+    """A reconstruction backend produced no usable scene; the message suggests the fix."""

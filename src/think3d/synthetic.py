@@ -40,6 +40,8 @@ class Box:
         inside: a room: rays start inside and see its inner faces.
         checker: side of a checkerboard texture in world units (darker squares), or ``None``.
         open_faces: faces of a room that are left out (e.g. ``("-y",)``: no ceiling).
+        noise: side of a random-intensity block texture in world units (two octaves), or
+            ``None``: gives feature matchers (SIFT) something to hold on to.
     """
 
     low: tuple[float, float, float]
@@ -49,6 +51,7 @@ class Box:
     inside: bool = False
     checker: float | None = None
     open_faces: tuple[str, ...] = ()
+    noise: float | None = None
 
     def __post_init__(self) -> None:
         if not all(lo < hi for lo, hi in zip(self.low, self.high, strict=True)):
@@ -111,11 +114,25 @@ def raycast(boxes: Sequence[Box], camera: Camera) -> tuple[np.ndarray, np.ndarra
                 hit_points = origin + directions[closer] * t_hit[closer, None]
                 cells = np.floor(hit_points / box.checker + 1e-6).astype(np.int64).sum(axis=1)
                 shade = shade * np.where(cells % 2 == 0, 1.0, 0.75)[:, None]
+            if box.noise:
+                hit_points = origin + directions[closer] * t_hit[closer, None]
+                shade = shade * _block_noise(hit_points, box.noise)[:, None]
             colors[closer] = shade
     image = (
         np.clip(np.round(colors), 0, 255).astype(np.uint8).reshape(camera.height, camera.width, 3)
     )
     return image, best.reshape(camera.height, camera.width)
+
+
+def _block_noise(points: np.ndarray, cell: float) -> np.ndarray:
+    """Deterministic random intensity in [0.3, 1] per world cell, two octaves."""
+    total = np.zeros(len(points))
+    for scale, weight in ((cell, 0.6), (cell / 3, 0.4)):
+        cells = np.floor(points / scale + 1e-6).astype(np.int64)
+        hashed = (cells * np.array([73856093, 19349663, 83492791])).sum(axis=1) % 1_000_003
+        hashed = (hashed * 2654435761) % 2**32
+        total += weight * (hashed / 2**32)
+    return 0.3 + 0.7 * total
 
 
 def scene_from_boxes(boxes: Sequence[Box], cameras: Sequence[Camera], *, name: str) -> Scene:

@@ -8,15 +8,17 @@ so think3d's command line runs everything on one thread unless told otherwise
 from __future__ import annotations
 
 import os
+import sys
 
 import numba
 from threadpoolctl import threadpool_limits
 
 from think3d.errors import InvalidInputError
 
-__all__ = ["default_threads", "limit_threads"]
+__all__ = ["current_threads", "default_threads", "limit_threads"]
 
 _limiter: threadpool_limits | None = None
+_current: int | None = None
 
 
 def default_threads() -> int:
@@ -29,9 +31,18 @@ def default_threads() -> int:
 
 
 def limit_threads(threads: int) -> None:
-    """Use ``threads`` threads in BLAS/OpenMP (through threadpoolctl) and in numba."""
-    global _limiter
+    """Use ``threads`` threads in BLAS/OpenMP (through threadpoolctl), numba and, when it is
+    loaded, PyTorch."""
+    global _limiter, _current
     if threads < 1:
         raise InvalidInputError(f"threads: expected a positive integer, got {threads}")
     _limiter = threadpool_limits(limits=threads)
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
+    _current = threads
+
+
+def current_threads() -> int:
+    """The count set by :func:`limit_threads`, else :func:`default_threads`."""
+    return _current if _current is not None else default_threads()

@@ -1,0 +1,91 @@
+"""Content-addressed cache of reconstructions.
+
+Key: SHA-256 of the ordered decoded image pixels (with their shapes), the backend, its weights
+id and the settings. Entries are scene ``.npz`` files written atomically (temporary file, then
+rename), so two processes writing one key race harmlessly. An entry that fails to load, or
+whose stored key differs, is deleted and rebuilt, never returned.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from think3d.errors import SceneFileError
+from think3d.scene import Scene, load_scene
+
+__all__ = ["SceneCache", "cache_key", "default_cache_dir"]
+
+logger = logging.getLogger(__name__)
+_VERSION = "think3d-scene-cache-v1"
+
+
+def default_cache_dir() -> Path:
+    """``$THINK3D_CACHE_DIR``, else ``$XDG_CACHE_HOME/think3d``, else ``~/.cache/think3d``."""
+    if os.environ.get("THINK3D_CACHE_DIR"):
+        return Path(os.environ["THINK3D_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "think3d"
+
+
+def image_digest(image: np.ndarray) -> str:
+    """SHA-256 of an RGB image's shape and pixels (PNG or JPEG metadata does not matter)."""
+    digest = hashlib.sha256(repr(image.shape).encode())
+    digest.update(np.ascontiguousarray(image).tobytes())
+    return digest.hexdigest()
+
+
+def cache_key(
+    images: Sequence[np.ndarray], backend: str, weights_id: str, settings: dict[str, Any]
+) -> str:
+    """The content address of a reconstruction."""
+    digest = hashlib.sha256(_VERSION.encode())
+    header = {"backend": backend, "weights": weights_id, "settings": settings}
+    digest.update(json.dumps(header, sort_keys=True).encode())
+    for image in images:
+        digest.update(image_digest(image).encode())
+    return digest.hexdigest()
+
+
+class SceneCache:
+    """Scenes stored under ``root/scenes/<key[:2]>/<key>.npz``."""
+
+    def __init__(self, root: str | os.PathLike[str] | None = None) -> None:
+        self.root = Path(root) if root is not None else default_cache_dir()
+
+    def path(self, key: str) -> Path:
+        return self.root / "scenes" / key[:2] / f"{key}.npz"
+
+    def get(self, key: str) -> Scene | None:
+        """The cached scene, or ``None`` when absent or corrupt (a corrupt entry is removed)."""
+        path = self.path(key)
+        if not path.is_file():
+            return None
+        try:
+            scene = load_scene(path)
+            if scene.source.get("cache_key") != key:
+                raise SceneFileError(f"{path}: stored key does not match")
+        except SceneFileError as exc:
+            logger.warning("discarding a corrupt cache entry: %s", exc)
+            path.unlink(missing_ok=True)
+            return None
+        return scene
+
+    def put(self, key: str, scene: Scene) -> Scene:
+        """Store ``scene`` (with ``cache_key`` in its source) and return what was stored."""
+        stored = Scene(
+            points=scene.points,
+            colors=scene.colors,
+            cameras=scene.cameras,
+            conf=scene.conf,
+            source={**scene.source, "cache_key": key},
+        )
+        stored.save(self.path(key))
+        return stored
