@@ -17,16 +17,21 @@ import os
 import subprocess
 import sys
 
-OFFICIAL_CPU_SECONDS = {(2, 224, 224): 4.9, (4, 224, 224): 10.3, (2, 378, 672): 48.0,
-                        (4, 378, 672): 120.0}
+OFFICIAL_CPU_SECONDS = {
+    (2, 224, 224): 4.9,
+    (4, 224, 224): 10.3,
+    (2, 378, 672): 48.0,
+    (4, 378, 672): 120.0,
+}
 
 CASE = r"""
 import json, resource, sys, time
 import torch
 from think3d.recon.pi3.network import Pi3
 
-views, height, width, device, dtype, threads, repeats = sys.argv[1:]
-views, height, width, threads, repeats = int(views), int(height), int(width), int(threads), int(repeats)
+views, height, width = (int(v) for v in sys.argv[1:4])
+device, dtype = sys.argv[4:6]
+threads, repeats = int(sys.argv[6]), int(sys.argv[7])
 torch.set_num_threads(threads)
 dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype]
 with torch.device("meta"):
@@ -64,14 +69,33 @@ print(json.dumps({"seconds": sorted(times)[len(times) // 2], "peak_gib": peak, "
 """
 
 
-def run_case(views: int, height: int, width: int, device: str, dtype: str, threads: int,
-             repeats: int) -> dict:
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), OPENBLAS_NUM_THREADS=str(threads),
-               MKL_NUM_THREADS=str(threads))
+def run_case(
+    views: int, height: int, width: int, device: str, dtype: str, threads: int, repeats: int
+) -> dict:
+    env = dict(
+        os.environ,
+        OMP_NUM_THREADS=str(threads),
+        OPENBLAS_NUM_THREADS=str(threads),
+        MKL_NUM_THREADS=str(threads),
+    )
     done = subprocess.run(
-        [sys.executable, "-c", CASE, str(views), str(height), str(width), device, dtype,
-         str(threads), str(repeats)],
-        env=env, capture_output=True, text=True, check=True)
+        [
+            sys.executable,
+            "-c",
+            CASE,
+            str(views),
+            str(height),
+            str(width),
+            device,
+            dtype,
+            str(threads),
+            str(repeats),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -90,18 +114,24 @@ def main() -> None:
     height = args.height or (378 if gpu else 224)
     width = args.width or (672 if gpu else 224)
     views = args.views or ([8] if gpu else [2, 4])
-    print(f"Pi3 forward, full-size network with random weights, {args.device}, {dtype}, "
-          f"{args.threads} threads, median of {args.repeats} after a warm-up\n")
-    print(f"{'views':>5} {'size':>9} {'think3d s':>10} {'peak GiB':>9} {'official s':>11} "
-          f"{'ratio':>6}")
+    print(
+        f"Pi3 forward, full-size network with random weights, {args.device}, {dtype}, "
+        f"{args.threads} threads, median of {args.repeats} after a warm-up\n"
+    )
+    print(
+        f"{'views':>5} {'size':>9} {'think3d s':>10} {'peak GiB':>9} {'official s':>11} "
+        f"{'ratio':>6}"
+    )
     params = None
     for count in views:
         result = run_case(count, height, width, args.device, dtype, args.threads, args.repeats)
         params = result["params"]
         official = OFFICIAL_CPU_SECONDS.get((count, height, width)) if not gpu else None
         ratio = f"{official / result['seconds']:.2f}x" if official else "-"
-        print(f"{count:>5} {height:>4}x{width:<4} {result['seconds']:>10.2f} "
-              f"{result['peak_gib']:>9.2f} {official or '-':>11} {ratio:>6}")
+        print(
+            f"{count:>5} {height:>4}x{width:<4} {result['seconds']:>10.2f} "
+            f"{result['peak_gib']:>9.2f} {official or '-':>11} {ratio:>6}"
+        )
     print(f"\nparameters: {params:,}")
 
 
