@@ -10,6 +10,10 @@ Errors are split by fault (see docs/architecture.md):
   the exact ``pip install`` line.
 * :class:`MissingWeightsError` means model weights could not be found; the message says where
   to get them and how to point think3d at them.
+* :class:`ModelError` means a model backend failed (HTTP errors after retries, timeouts, a
+  malformed response); the agent records it in the episode instead of losing the work.
+* :class:`MissingCredentialsError` means no API key or server is configured for a model; it is
+  raised before any expensive work, with the flag or variable to set.
 * :class:`ReconstructionError` means a backend ran but produced no usable scene (COLMAP could
   not register the views, nothing passed the confidence filter); the message suggests the fix.
 
@@ -20,8 +24,10 @@ from __future__ import annotations
 
 __all__ = [
     "InvalidInputError",
+    "MissingCredentialsError",
     "MissingDependencyError",
     "MissingWeightsError",
+    "ModelError",
     "ReconstructionError",
     "SceneFileError",
     "Think3DError",
@@ -50,3 +56,11 @@ class MissingWeightsError(Think3DError, FileNotFoundError):
 
 class ReconstructionError(Think3DError):
     """A reconstruction backend produced no usable scene; the message suggests the fix."""
+
+
+class ModelError(Think3DError):
+    """A model backend failed: HTTP error after retries, timeout, malformed response."""
+
+
+class MissingCredentialsError(Think3DError):
+    """No API key or server is configured for a model; the message says what to set."""

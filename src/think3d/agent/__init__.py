@@ -1,0 +1,24 @@
+"""The Think3D agent: the render_view tool, the loop, prompts, protocols and trajectories."""
+
+from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, UserStep
+from think3d.agent.loop import POLICIES, Policy, Think3DAgent, encode_inputs
+from think3d.agent.scene_source import SceneSource
+from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
+
+__all__ = [
+    "POLICIES",
+    "RENDER_VIEW",
+    "Episode",
+    "ModelStep",
+    "ObservationStep",
+    "Policy",
+    "RenderArgs",
+    "SceneSource",
+    "Task",
+    "Think3DAgent",
+    "ToolError",
+    "UserStep",
+    "caption",
+    "encode_inputs",
+    "validate_arguments",
+]

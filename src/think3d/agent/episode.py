@@ -1,0 +1,217 @@
+"""An episode: the task and a list of typed steps. Both the next request and the saved
+trajectory are built from it, and each image is stored once."""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from think3d._io import atomic_write_bytes
+from think3d.agent.tool import RenderArgs
+from think3d.answers import ParsedChoice
+from think3d.models.base import ImagePart, ModelReply, ToolCall, Usage
+
+__all__ = [
+    "Episode",
+    "EpisodeStatus",
+    "ModelStep",
+    "ObservationStep",
+    "Task",
+    "load_episode_json",
+]
+
+EpisodeStatus = Literal["answered", "unparsed", "model_error", "turn_limit", "running"]
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """A question about a set of images.
+
+    Args:
+        question: the question text (options may be inline or in ``options``).
+        images: the input images, encoded (JPEG/PNG); image k is camera k.
+        options: letter → option text, or empty when the question lists them inline.
+        id: a stable identifier (benchmark item id); random when not given.
+    """
+
+    question: str
+    images: tuple[ImagePart, ...]
+    options: Mapping[str, str] = field(default_factory=dict)
+    id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
+
+    @property
+    def letters(self) -> list[str]:
+        return list(self.options) or ["A", "B", "C", "D", "E", "F"]
+
+
+@dataclass(frozen=True, eq=False)
+class ModelStep:
+    """One assistant reply and the tool calls read from it (native or parsed from text)."""
+
+    reply: ModelReply
+    tool_calls: tuple[ToolCall, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class ObservationStep:
+    """What the model was shown after a tool call (or unasked, for injected views).
+
+    ``error`` is set for invalid and refused calls (no image); ``render_number`` counts
+    successful renders from 1.
+    """
+
+    call: ToolCall | None
+    text: str
+    args: RenderArgs | None = None
+    image: ImagePart | None = None
+    render_number: int | None = None
+    error: str | None = None
+    seconds: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class UserStep:
+    """An instruction the loop adds (answer now, critique, ...)."""
+
+    text: str
+
+
+Step = ModelStep | ObservationStep | UserStep
+
+
+@dataclass(eq=False)
+class Episode:
+    """A whole run of the loop on one task."""
+
+    task: Task
+    system_prompt: str
+    policy: str
+    protocol: str
+    model_id: str
+    settings: dict[str, Any]
+    steps: list[Step] = field(default_factory=list)
+    status: EpisodeStatus = "running"
+    answer: ParsedChoice | None = None
+    error: str | None = None
+    seconds: dict[str, float] = field(default_factory=dict)
+    reconstruction: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def renders(self) -> list[ObservationStep]:
+        return [s for s in self.steps if isinstance(s, ObservationStep) and s.image is not None]
+
+    @property
+    def usage(self) -> Usage:
+        total = Usage()
+        for step in self.steps:
+            if isinstance(step, ModelStep):
+                total = total + step.reply.usage
+        return total
+
+    @property
+    def final_text(self) -> str:
+        replies = [s for s in self.steps if isinstance(s, ModelStep)]
+        return replies[-1].reply.text if replies else ""
+
+    def add_seconds(self, name: str, seconds: float) -> None:
+        self.seconds[name] = self.seconds.get(name, 0.0) + seconds
+
+    def save(self, folder: str | os.PathLike[str]) -> Path:
+        """Write ``trajectory.json`` and the images it references into ``folder``."""
+        folder = Path(folder)
+        (folder / "images").mkdir(parents=True, exist_ok=True)
+        names: dict[int, str] = {}
+
+        def image_ref(image: ImagePart, stem: str) -> str:
+            if id(image) not in names:
+                suffix = ".png" if image.media_type == "image/png" else ".jpg"
+                names[id(image)] = f"images/{stem}{suffix}"
+                atomic_write_bytes(folder / names[id(image)], image.data)
+            return names[id(image)]
+
+        document = {
+            "format": "think3d-trajectory-v1",
+            "task": {
+                "id": self.task.id,
+                "question": self.task.question,
+                "options": dict(self.task.options),
+                "images": [
+                    image_ref(image, f"input_{k}")
+                    for k, image in enumerate(self.task.images, start=1)
+                ],
+            },
+            "policy": self.policy,
+            "protocol": self.protocol,
+            "model": {"id": self.model_id, "settings": self.settings},
+            "system_prompt": self.system_prompt,
+            "steps": [_step_json(step, image_ref) for step in self.steps],
+            "status": self.status,
+            "answer": None
+            if self.answer is None
+            else {
+                "choice": self.answer.choice,
+                "method": self.answer.method,
+                "strict": self.answer.strict,
+            },
+            "error": self.error,
+            "seconds": self.seconds,
+            "usage": {
+                "prompt_tokens": self.usage.prompt_tokens,
+                "completion_tokens": self.usage.completion_tokens,
+            },
+            "reconstruction": self.reconstruction,
+            "renders": len(self.renders),
+        }
+        path = folder / "trajectory.json"
+        atomic_write_bytes(path, (json.dumps(document, indent=2) + "\n").encode("utf-8"))
+        return path
+
+
+def _step_json(step: Step, image_ref) -> dict[str, Any]:
+    if isinstance(step, ModelStep):
+        return {
+            "type": "model",
+            "text": step.reply.text,
+            "tool_calls": [_call_json(call) for call in step.tool_calls],
+            "usage": {
+                "prompt_tokens": step.reply.usage.prompt_tokens,
+                "completion_tokens": step.reply.usage.completion_tokens,
+            },
+            "latency_s": step.reply.latency_s,
+            "attempts": step.reply.attempts,
+            "finish_reason": step.reply.finish_reason,
+        }
+    if isinstance(step, ObservationStep):
+        number = step.render_number
+        return {
+            "type": "observation",
+            "call": None if step.call is None else _call_json(step.call),
+            "text": step.text,
+            "valid": step.error is None,
+            "error": step.error,
+            "arguments": None if step.args is None else step.args.to_json(),
+            "render_number": number,
+            "image": None if step.image is None else image_ref(step.image, f"render_{number}"),
+            "seconds": dict(step.seconds),
+        }
+    return {"type": "user", "text": step.text}
+
+
+def _call_json(call: ToolCall) -> dict[str, Any]:
+    return {"id": call.id, "name": call.name, "arguments": call.arguments}
+
+
+def load_episode_json(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a saved ``trajectory.json`` (a folder or the file itself) as a dict."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "trajectory.json"
+    document = json.loads(path.read_text(encoding="utf-8"))
+    if document.get("format") != "think3d-trajectory-v1":
+        raise ValueError(f"{path}: not a think3d trajectory")
+    return document

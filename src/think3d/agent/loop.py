@@ -1,0 +1,286 @@
+"""The Think3D loop: observe → manipulate → reflect, with the paper's baseline policies.
+
+One :class:`Think3DAgent` serves the CLI, benchmark evaluation and RL. Per question it sends
+the images and the question; while the render budget K lasts, the model may call
+``render_view`` (executed in order; calls beyond the budget are refused with an observation)
+or answer. After the K-th render the model is told to answer and gets no tools. Invalid calls
+become error observations and do not use the budget; a hard cap on model turns ends any loop.
+Model backend failures end the episode with status ``model_error``; what was done is kept.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from PIL import Image
+
+from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, UserStep
+from think3d.agent.prompts import render_prompt
+from think3d.agent.protocols import ProtocolName, build_messages, read_tool_calls
+from think3d.agent.scene_source import SceneSource
+from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
+from think3d.answers import parse_choice
+from think3d.errors import InvalidInputError, ModelError
+from think3d.geometry import ViewOptions
+from think3d.images import encode_image
+from think3d.models.base import ImagePart, Model, ToolCall
+from think3d.recon.preprocess import load_images
+from think3d.render import RenderOptions, render_view
+
+__all__ = ["POLICIES", "Policy", "PolicyName", "Think3DAgent", "encode_inputs"]
+
+PolicyName = Literal["think3d", "no-tools", "self-refine", "fixed", "random"]
+POLICIES: tuple[PolicyName, ...] = ("think3d", "no-tools", "self-refine", "fixed", "random")
+
+
+@dataclass(frozen=True)
+class Policy:
+    """How the loop explores.
+
+    Args:
+        name: ``think3d`` (the model chooses views with the tool), ``no-tools`` (answer
+            directly), ``self-refine`` (``refine_rounds`` rounds of answer → critique → revise,
+            no tools), ``fixed`` (render ``fixed_views`` without asking), ``random`` (render
+            ``random_views`` random views, seeded by ``seed`` and the task id).
+    """
+
+    name: PolicyName = "think3d"
+    fixed_views: tuple[RenderArgs, ...] = (
+        RenderArgs(camera=1, mode="global", azimuth=-45.0, elevation=30.0),
+        RenderArgs(camera=1, mode="global", azimuth=45.0, elevation=30.0),
+    )
+    random_views: int = 2
+    refine_rounds: int = 3
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.name not in POLICIES:
+            raise InvalidInputError(
+                f"policy: {self.name!r} is unknown; use one of {', '.join(POLICIES)}"
+            )
+
+
+@dataclass
+class Think3DAgent:
+    """The agent loop.
+
+    Args:
+        model: any :class:`~think3d.models.base.Model`.
+        protocol: ``"native"`` function calling or the ``"text"`` ``<tool_call>`` protocol.
+        max_renders: the render budget K (paper: 3).
+        max_turns: hard cap on model turns (default ``2 K + 2``).
+        max_images: image limit of the model, or ``None`` (see ``protocols``).
+        render_size: long side of renders in pixels.
+        policy: exploration policy.
+    """
+
+    model: Model
+    protocol: ProtocolName = "native"
+    max_renders: int = 3
+    max_turns: int | None = None
+    max_images: int | None = None
+    render_size: int = 512
+    policy: Policy = field(default_factory=Policy)
+    view_options: ViewOptions | None = None
+    render_options: RenderOptions | None = None
+
+    def __post_init__(self) -> None:
+        if self.protocol not in ("native", "text"):
+            raise InvalidInputError(f"protocol: {self.protocol!r}; use 'native' or 'text'")
+        if self.max_renders < 0:
+            raise InvalidInputError(f"max_renders: must be ≥ 0, got {self.max_renders}")
+
+    @property
+    def uses_tools(self) -> bool:
+        return self.policy.name == "think3d" and self.max_renders > 0
+
+    def run(self, task: Task, scene: SceneSource) -> Episode:
+        """Run one episode; never raises for model mistakes or model backend failures."""
+        episode = Episode(
+            task=task,
+            system_prompt=self._system_prompt(task, scene),
+            policy=self.policy.name,
+            protocol=self.protocol,
+            model_id=self.model.model_id,
+            settings={
+                **self.model.settings(),
+                "max_renders": self.max_renders,
+                "max_turns": self._turn_cap(),
+                "max_images": self.max_images,
+                "render_size": self.render_size,
+            },
+        )
+        started = time.perf_counter()
+        try:
+            if self.policy.name in ("fixed", "random"):
+                self._inject_views(episode, scene)
+            if self.policy.name == "self-refine":
+                self._self_refine(episode)
+            else:
+                self._explore(episode, scene)
+        except ModelError as exc:
+            episode.status = "model_error"
+            episode.error = str(exc)
+        episode.add_seconds("total", time.perf_counter() - started)
+        if episode.status != "model_error":
+            episode.answer = parse_choice(episode.final_text, task.options or task.letters)
+            if episode.answer.choice is not None:
+                episode.status = "answered"
+            elif episode.status == "running":
+                episode.status = "unparsed"
+        return episode
+
+    def _turn_cap(self) -> int:
+        return self.max_turns if self.max_turns is not None else 2 * self.max_renders + 2
+
+    def _system_prompt(self, task: Task, scene: SceneSource) -> str:
+        schema = json.dumps(RENDER_VIEW.openai_schema(len(task.images)))
+        return render_prompt(
+            "system",
+            num_images=len(task.images),
+            tools=self.uses_tools,
+            max_renders=self.max_renders,
+            text_protocol=self.uses_tools and self.protocol == "text",
+            tool_schema=schema,
+        )
+
+    def _ask(self, episode: Episode, tools: bool) -> ModelStep:
+        messages = build_messages(episode, self.protocol, self.max_images)
+        schemas = (
+            [RENDER_VIEW.openai_schema(len(episode.task.images))]
+            if tools and self.protocol == "native"
+            else None
+        )
+        started = time.perf_counter()
+        reply = self.model.generate(messages, schemas)
+        episode.add_seconds("model", time.perf_counter() - started)
+        calls = read_tool_calls(reply, self.protocol, len(episode.steps)) if tools else ()
+        step = ModelStep(reply=reply, tool_calls=calls)
+        episode.steps.append(step)
+        return step
+
+    def _explore(self, episode: Episode, scene: SceneSource) -> None:
+        tools = self.uses_tools
+        renders = 0
+        for _ in range(self._turn_cap()):
+            step = self._ask(episode, tools)
+            if not step.tool_calls:
+                return  # the model answered (or stopped without an answer)
+            for call in step.tool_calls:
+                if renders >= self.max_renders:
+                    episode.steps.append(
+                        ObservationStep(
+                            call=call,
+                            text=f"Refused: the render budget of {self.max_renders} is "
+                            "used up; answer now.",
+                            error="budget exhausted",
+                        )
+                    )
+                    continue
+                observation = self._execute(episode, scene, call, renders + 1)
+                episode.steps.append(observation)
+                renders += observation.image is not None
+            if renders >= self.max_renders:
+                episode.steps.append(
+                    UserStep(render_prompt("final_turn", max_renders=self.max_renders))
+                )
+                self._ask(episode, tools=False)
+                return
+        # Only invalid calls until the cap: one last turn without tools.
+        episode.steps.append(UserStep(render_prompt("answer_now")))
+        self._ask(episode, tools=False)
+        episode.status = "turn_limit"
+
+    def _execute(
+        self, episode: Episode, scene: SceneSource, call: ToolCall, number: int
+    ) -> ObservationStep:
+        checked = validate_arguments(call.arguments, len(episode.task.images), call.name)
+        if isinstance(checked, ToolError):
+            return ObservationStep(call=call, text=checked.message, error=checked.message)
+        return self._render(episode, scene, checked, number, call)
+
+    def _render(
+        self,
+        episode: Episode,
+        scene: SceneSource,
+        args: RenderArgs,
+        number: int,
+        call: ToolCall | None,
+    ) -> ObservationStep:
+        loaded = scene.get()
+        if loaded.reconstructed_now:
+            episode.reconstruction = loaded.info
+            episode.add_seconds("reconstruction", loaded.seconds)
+        started = time.perf_counter()
+        result = render_view(
+            loaded.scene,
+            args.camera,
+            args.mode,
+            args.azimuth,
+            args.elevation,
+            self.render_size,
+            view=self.view_options,
+            options=self.render_options,
+        )
+        rendered = time.perf_counter()
+        image = ImagePart(encode_image(result.image, "jpeg"))
+        encoded = time.perf_counter()
+        episode.add_seconds("render", rendered - started)
+        episode.add_seconds("encode", encoded - rendered)
+        return ObservationStep(
+            call=call,
+            text=caption(number, args),
+            args=args,
+            image=image,
+            render_number=number,
+            seconds={"render": rendered - started, "encode": encoded - rendered},
+        )
+
+    def _inject_views(self, episode: Episode, scene: SceneSource) -> None:
+        views = self.policy.fixed_views
+        if self.policy.name == "random":
+            rng = random.Random(f"{self.policy.seed}:{episode.task.id}")
+            views = tuple(
+                RenderArgs(
+                    camera=rng.randint(1, len(episode.task.images)),
+                    mode=rng.choice(("global", "ego")),
+                    azimuth=float(rng.randint(-180, 180)),
+                    elevation=float(rng.randint(-90, 90)),
+                )
+                for _ in range(self.policy.random_views)
+            )
+        for number, args in enumerate(views, start=1):
+            if args.camera > len(episode.task.images):
+                raise InvalidInputError(
+                    f"fixed view camera {args.camera}: the task has {len(episode.task.images)}"
+                )
+            episode.steps.append(self._render(episode, scene, args, number, call=None))
+        episode.steps.append(UserStep(render_prompt("injected_views", count=len(views))))
+
+    def _self_refine(self, episode: Episode) -> None:
+        self._ask(episode, tools=False)
+        for _ in range(self.policy.refine_rounds - 1):
+            episode.steps.append(UserStep(render_prompt("refine")))
+            self._ask(episode, tools=False)
+
+
+def encode_inputs(images: Sequence[object], max_side: int | None = None) -> tuple[ImagePart, ...]:
+    """Input images (paths, PIL images, arrays) as JPEG parts for a :class:`Task`.
+
+    Images are loaded as RGB; with ``max_side``, larger ones are downscaled (LANCZOS) so that
+    requests stay small. Reconstruction always uses the full-resolution originals.
+    """
+    parts = []
+    for image in load_images(images):
+        if max_side is not None and max(image.shape[:2]) > max_side:
+            pil = Image.fromarray(image)
+            pil.thumbnail((max_side, max_side), Image.Resampling.LANCZOS)
+            image = np.asarray(pil)
+        parts.append(ImagePart(encode_image(image, "jpeg", quality=92)))
+    return tuple(parts)

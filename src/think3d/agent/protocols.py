@@ -1,0 +1,134 @@
+"""Wire protocols: how an episode becomes chat messages and how tool calls are read back.
+
+* ``native``: OpenAI function calling. The request carries ``tools``; replies carry
+  ``tool_calls``; each result goes back as a ``tool`` message (text only, as the API requires)
+  followed by a ``user`` message holding the rendered image and its caption.
+* ``text``: the Hermes / Qwen convention of the paper's open models. The tool schema is in
+  the system prompt, the model writes ``<tool_call>{"name": …, "arguments": …}</tool_call>``,
+  and results come back as ``user`` messages wrapped in ``<tool_response>``.
+
+Image limit: with ``max_images`` set, the originals and the newest renders are kept and older
+renders are replaced by a one-line note; at least one render is always kept, so the total may
+exceed the limit when the originals alone reach it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import Literal
+
+from think3d.agent.episode import Episode, ModelStep, ObservationStep, UserStep
+from think3d.models.base import ImagePart, Message, ModelReply, TextPart, ToolCall
+
+__all__ = ["ProtocolName", "build_messages", "read_tool_calls"]
+
+ProtocolName = Literal["native", "text"]
+_TOOL_CALL = re.compile(r"<tool_call>\s*(.*?)\s*</tool_call>", re.DOTALL)
+
+
+def read_tool_calls(
+    reply: ModelReply, protocol: ProtocolName, step_index: int
+) -> tuple[ToolCall, ...]:
+    """The tool calls of a reply: native ones, or those written in ``<tool_call>`` tags.
+
+    A tag whose content is not JSON with a ``name`` still yields a call (name ``""`` and the
+    raw text as arguments), so that validation can tell the model what was wrong.
+    """
+    if protocol == "native":
+        return reply.tool_calls
+    calls = []
+    for index, body in enumerate(_TOOL_CALL.findall(reply.text)):
+        call_id = f"call_{step_index}_{index}"
+        try:
+            payload = json.loads(body)
+        except json.JSONDecodeError:
+            calls.append(ToolCall(id=call_id, name="", arguments=body))
+            continue
+        if not isinstance(payload, dict):
+            calls.append(ToolCall(id=call_id, name="", arguments=body))
+            continue
+        arguments = payload.get("arguments", payload.get("parameters", {}))
+        text = arguments if isinstance(arguments, str) else json.dumps(arguments)
+        calls.append(ToolCall(id=call_id, name=str(payload.get("name", "")), arguments=text))
+    return tuple(calls)
+
+
+def build_messages(
+    episode: Episode, protocol: ProtocolName, max_images: int | None = None
+) -> list[Message]:
+    """The full message list for the next request of ``episode``."""
+    kept = _renders_to_keep(episode, max_images)
+    task = episode.task
+    user_parts: list[TextPart | ImagePart] = [TextPart(_task_text(episode))]
+    for number, image in enumerate(task.images, start=1):
+        user_parts += [TextPart(f"Image {number} (camera {number}):"), image]
+    messages = [
+        Message.text("system", episode.system_prompt),
+        Message(role="user", content=tuple(user_parts)),
+    ]
+    pending: list[ObservationStep] = []  # native: images follow the tool messages
+    for step in episode.steps:
+        if isinstance(step, ModelStep):
+            messages += _flush(pending, protocol, kept)
+            pending = []
+            if protocol == "native":
+                messages.append(
+                    Message(
+                        role="assistant",
+                        content=(TextPart(step.reply.text),) if step.reply.text else (),
+                        tool_calls=step.tool_calls,
+                    )
+                )
+            else:
+                messages.append(Message.text("assistant", step.reply.text))
+        elif isinstance(step, ObservationStep):
+            if protocol == "native" and step.call is not None:
+                messages.append(
+                    Message(role="tool", content=(TextPart(step.text),), tool_call_id=step.call.id)
+                )
+            pending.append(step)
+        elif isinstance(step, UserStep):
+            messages += _flush(pending, protocol, kept, trailing=step.text)
+            pending = []
+    messages += _flush(pending, protocol, kept)
+    return messages
+
+
+def _task_text(episode: Episode) -> str:
+    from think3d.agent.prompts import render_prompt
+
+    return render_prompt("task", question=episode.task.question, options=dict(episode.task.options))
+
+
+def _flush(
+    pending: list[ObservationStep],
+    protocol: ProtocolName,
+    kept: set[int],
+    trailing: str | None = None,
+) -> list[Message]:
+    """One user message with the observations' captions and images (and an instruction)."""
+    parts: list[TextPart | ImagePart] = []
+    for step in pending:
+        if protocol == "native" and step.call is not None and step.image is None:
+            continue  # an error: the tool message already said it
+        text = step.text
+        if protocol == "text" and step.call is not None:
+            text = f"<tool_response>\n{text}\n</tool_response>"
+        if step.image is not None and step.render_number not in kept:
+            parts.append(TextPart(f"{text} (image omitted: image limit)"))
+            continue
+        parts.append(TextPart(text))
+        if step.image is not None:
+            parts.append(step.image)
+    if trailing:
+        parts.append(TextPart(trailing))
+    return [Message(role="user", content=tuple(parts))] if parts else []
+
+
+def _renders_to_keep(episode: Episode, max_images: int | None) -> set[int]:
+    numbers = [step.render_number for step in episode.renders if step.render_number is not None]
+    if max_images is None:
+        return set(numbers)
+    room = max(1, max_images - len(episode.task.images))
+    return set(numbers[-room:])

@@ -1,0 +1,126 @@
+"""Answer parsing: one module for the agent loop, the benchmark scorers and the RL rewards.
+
+The contract asks models to answer inside ``<answer>…</answer>``. :func:`parse_choice` reads a
+multiple-choice letter strictly from that tag first and records *how* it found the answer, so
+that strict consumers (RL rewards) can insist on the tag while lenient ones (evaluation of
+models that ignore the format) fall back to documented heuristics:
+
+1. ``tag``: exactly one ``<answer>`` block (tag names case-insensitive) holding one option
+   letter, in any of the forms ``B``, ``(B)``, ``B.``, ``B) text`` or the option's own text.
+2. ``tag_multiple``: several blocks; the last one counts.
+3. ``bare``: the whole reply is a letter (``B``, ``(B)``, ``B.``).
+4. ``phrase``: the last "answer/option/choice is X" phrase.
+5. ``option_token``: exactly one distinct ``(X)`` token among the reply's words (BLINK's rule).
+6. ``option_text``: exactly one option's text appears as a whole word or phrase, in the
+   first sentence, else the last one (models lead or close with their conclusion), else
+   anywhere in the reply.
+7. ``none``: nothing found; scorers count it as wrong.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = ["ParseMethod", "ParsedChoice", "answer_blocks", "parse_choice"]
+
+ParseMethod = Literal[
+    "tag", "tag_multiple", "bare", "phrase", "option_token", "option_text", "none"
+]
+
+_BLOCK = re.compile(r"<answer>(.*?)</answer>", re.IGNORECASE | re.DOTALL)
+_PHRASE = re.compile(
+    r"\b(?:answer|option|choice)\s*(?:is|would be|should be|:)?\s*[:\-]?\s*\**\s*"
+    r"\(?([A-Z])\)?(?![A-Za-z])",
+    re.IGNORECASE,
+)
+
+
+@dataclass(frozen=True)
+class ParsedChoice:
+    """The letter found (or ``None``) and how it was found."""
+
+    choice: str | None
+    method: ParseMethod
+
+    @property
+    def strict(self) -> bool:
+        """Found in a single well-formed ``<answer>`` block."""
+        return self.method == "tag"
+
+
+def answer_blocks(text: str) -> list[str]:
+    """The stripped contents of every ``<answer>…</answer>`` block, in order."""
+    return [block.strip() for block in _BLOCK.findall(text or "")]
+
+
+def parse_choice(
+    text: str | None, options: Mapping[str, str] | Sequence[str] = ("A", "B", "C", "D")
+) -> ParsedChoice:
+    """Extract a multiple-choice letter from a model's reply.
+
+    Args:
+        text: the reply.
+        options: the letters, or a mapping letter → option text (enables ``option_text`` and
+            letter-free answers inside the tag).
+
+    Examples:
+        >>> parse_choice("I think... <answer>(B)</answer>").choice
+        'B'
+        >>> parse_choice("The answer is C.").method
+        'phrase'
+    """
+    texts = dict(options) if isinstance(options, Mapping) else {k: "" for k in options}
+    letters = [letter.upper() for letter in texts]
+    text = text or ""
+    blocks = answer_blocks(text)
+    if blocks:
+        choice = _letter_in(blocks[-1], letters, texts)
+        if choice is not None:
+            return ParsedChoice(choice, "tag" if len(blocks) == 1 else "tag_multiple")
+    stripped = text.strip().rstrip(".").strip()
+    bare = re.fullmatch(r"\(?([A-Za-z])\)?", stripped)
+    if bare and bare.group(1).upper() in letters:
+        return ParsedChoice(bare.group(1).upper(), "bare")
+    phrases = [m.group(1).upper() for m in _PHRASE.finditer(text)]
+    phrases = [p for p in phrases if p in letters]
+    if phrases:
+        return ParsedChoice(phrases[-1], "phrase")
+    tokens = {m.upper() for m in re.findall(r"(?<!\S)\(([A-Za-z])\)(?=[\s.,:;!?]|$)", text)}
+    tokens &= set(letters)
+    if len(tokens) == 1:
+        return ParsedChoice(tokens.pop(), "option_token")
+    sentences = [part for part in re.split(r"(?<=[.!?])\s+|\n+", text.strip()) if part.strip()]
+    for candidate in (*sentences[:1], *sentences[-1:], text):
+        by_text = _by_option_text(candidate, texts)
+        if by_text is not None:
+            return ParsedChoice(by_text, "option_text")
+    return ParsedChoice(None, "none")
+
+
+def _letter_in(block: str, letters: Sequence[str], texts: Mapping[str, str]) -> str | None:
+    """A letter answer inside a tag: ``B``, ``(B)``, ``B.``, ``B) left`` or the option text."""
+    match = re.match(r"^\s*\(?([A-Za-z])\)?(?:[.):\s]|$)", block)
+    if match and match.group(1).upper() in letters:
+        return match.group(1).upper()
+    return _by_option_text(block, texts, whole=True)
+
+
+def _by_option_text(text: str, texts: Mapping[str, str], whole: bool = False) -> str | None:
+    normalized = {
+        letter.upper(): value.strip().lower() for letter, value in texts.items() if value.strip()
+    }
+    if not normalized:
+        return None
+    lowered = text.strip().lower().rstrip(".")
+    if whole:
+        hits = [letter for letter, value in normalized.items() if lowered == value]
+    else:
+        hits = [
+            letter
+            for letter, value in normalized.items()
+            if re.search(rf"(?<![\w]){re.escape(value)}(?![\w])", lowered)
+        ]
+    return hits[0] if len(hits) == 1 else None

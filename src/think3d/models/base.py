@@ -1,0 +1,121 @@
+"""What the agent loop sees of a model: typed messages in, one typed reply out.
+
+Every backend (OpenAI-compatible HTTP, local transformers) implements
+``generate(messages, tools) -> ModelReply``; the loop knows nothing else about it.
+"""
+
+from __future__ import annotations
+
+import base64
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol, runtime_checkable
+
+__all__ = [
+    "ImagePart",
+    "Message",
+    "Model",
+    "ModelReply",
+    "Role",
+    "TextPart",
+    "ToolCall",
+    "Usage",
+]
+
+Role = Literal["system", "user", "assistant", "tool"]
+
+
+@dataclass(frozen=True)
+class TextPart:
+    text: str
+
+
+@dataclass(frozen=True, eq=False)
+class ImagePart:
+    """An encoded image (JPEG or PNG bytes), stored once and referenced by every request."""
+
+    data: bytes
+    media_type: str = "image/jpeg"
+
+    def data_url(self) -> str:
+        return f"data:{self.media_type};base64,{base64.b64encode(self.data).decode('ascii')}"
+
+
+@dataclass(frozen=True)
+class ToolCall:
+    """A tool call as the model wrote it; ``arguments`` is the raw JSON text."""
+
+    id: str
+    name: str
+    arguments: str
+
+
+@dataclass(frozen=True)
+class Message:
+    """One chat message. ``tool_calls`` only on assistant messages, ``tool_call_id`` only on
+    tool messages."""
+
+    role: Role
+    content: tuple[TextPart | ImagePart, ...] = ()
+    tool_calls: tuple[ToolCall, ...] = ()
+    tool_call_id: str | None = None
+
+    @classmethod
+    def text(cls, role: Role, text: str) -> Message:
+        return cls(role=role, content=(TextPart(text),))
+
+    @property
+    def plain_text(self) -> str:
+        return "".join(part.text for part in self.content if isinstance(part, TextPart))
+
+    @property
+    def images(self) -> list[ImagePart]:
+        return [part for part in self.content if isinstance(part, ImagePart)]
+
+
+@dataclass(frozen=True)
+class Usage:
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+
+    def __add__(self, other: Usage) -> Usage:
+        return Usage(
+            self.prompt_tokens + other.prompt_tokens,
+            self.completion_tokens + other.completion_tokens,
+        )
+
+    @property
+    def total_tokens(self) -> int:
+        return self.prompt_tokens + self.completion_tokens
+
+
+@dataclass(frozen=True)
+class ModelReply:
+    """One assistant turn: its text, native tool calls, token usage and latency."""
+
+    text: str
+    tool_calls: tuple[ToolCall, ...] = ()
+    usage: Usage = field(default_factory=Usage)
+    latency_s: float = 0.0
+    finish_reason: str | None = None
+    attempts: int = 1
+
+
+@runtime_checkable
+class Model(Protocol):
+    """A chat model."""
+
+    @property
+    def model_id(self) -> str:
+        """What produced the replies (model name, and server where one is used)."""
+        ...
+
+    def settings(self) -> dict[str, Any]:
+        """Generation settings worth recording in trajectories (never secrets)."""
+        ...
+
+    def generate(
+        self, messages: Sequence[Message], tools: Sequence[dict[str, Any]] | None
+    ) -> ModelReply:
+        """One assistant reply; ``tools`` are OpenAI function schemas or ``None``."""
+        ...

@@ -1,0 +1,321 @@
+"""The agent loop against a real Chat Completions server on loopback (real openai client)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+
+import pytest
+
+from think3d.agent import Policy, SceneSource, Think3DAgent
+
+from ..chat_server import ChatServer, error, reply, stall
+from .conftest import SECRET, make_model
+
+
+def dump(value) -> str:
+    return json.dumps(value, ensure_ascii=False)
+
+
+def call(camera, mode, azimuth, elevation):
+    return {
+        "arguments": {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
+    }
+
+
+def images_in(message) -> int:
+    content = message.get("content")
+    if not isinstance(content, list):
+        return 0
+    return sum(part["type"] == "image_url" for part in content)
+
+
+def texts_in(message) -> list[str]:
+    content = message.get("content")
+    if isinstance(content, str):
+        return [content]
+    return [part["text"] for part in content or [] if part["type"] == "text"]
+
+
+def test_full_episode_two_renders_then_an_answer(task, scene_source, tmp_path):
+    script = [
+        reply("Let me look from the right.", [call(2, "global", 45, 30)]),
+        reply("And turn right from camera 1.", [call(1, "ego", 90, 0)]),
+        reply("The red cube is on the right. <answer>B</answer>"),
+    ]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server)).run(task, scene_source)
+    assert episode.status == "answered" and episode.answer.choice == "B" and episode.answer.strict
+    assert len(episode.renders) == 2
+    first, second, third = server.requests
+    # Request 1: system prompt, the question with options, four labeled images, the tool.
+    assert [m["role"] for m in first["messages"]] == ["system", "user"]
+    assert "render_view" in first["messages"][0]["content"]
+    user = first["messages"][1]
+    assert images_in(user) == 4
+    labels = [t for t in texts_in(user) if t.startswith("Image")]
+    assert labels == [f"Image {k} (camera {k}):" for k in range(1, 5)]
+    assert "B. right" in texts_in(user)[0]
+    assert first["tools"][0]["function"]["name"] == "render_view"
+    assert first["tools"][0]["function"]["parameters"]["properties"]["camera"]["maximum"] == 4
+    # Request 2: the assistant's call, a tool message (text) and a user message with the image.
+    roles = [m["role"] for m in second["messages"]]
+    assert roles == ["system", "user", "assistant", "tool", "user"]
+    assistant, tool, render = second["messages"][2:]
+    assert assistant["tool_calls"][0]["function"]["name"] == "render_view"
+    assert tool["tool_call_id"] == assistant["tool_calls"][0]["id"]
+    assert tool["content"] == "Render 1: camera 2, global, azimuth 45°, elevation 30°"
+    assert images_in(render) == 1 and texts_in(render) == [tool["content"]]
+    # Request 3: every original and both renders are still in the context.
+    assert sum(images_in(m) for m in third["messages"]) == 6
+    assert "Render 2: camera 1, ego, azimuth 90°, elevation 0°" in dump(third)
+    assert "tools" in third
+    path = episode.save(tmp_path / "episode")
+    saved = json.loads(path.read_text())
+    assert saved["answer"] == {"choice": "B", "method": "tag", "strict": True}
+    assert saved["renders"] == 2 and (tmp_path / "episode" / saved["steps"][1]["image"]).is_file()
+    assert saved["usage"] == {"prompt_tokens": 300, "completion_tokens": 60}
+    assert saved["seconds"]["render"] > 0 and saved["seconds"]["model"] > 0
+
+
+def test_after_k_renders_the_model_must_answer_without_tools(task, scene_source):
+    script = [
+        reply("", [call(1, "global", 0, 90)]),
+        reply("", [call(2, "ego", -30, 0)]),
+        reply("<answer>A</answer>"),
+    ]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server), max_renders=2).run(task, scene_source)
+    assert episode.answer.choice == "A" and len(server.requests) == 3
+    last = server.requests[2]
+    assert "tools" not in last
+    assert "You have used all 2 renders" in dump(last)
+
+
+def test_calls_beyond_the_budget_are_refused_in_order(task, scene_source):
+    script = [
+        reply(
+            "", [call(1, "global", 10, 10), call(2, "global", 20, 20), call(3, "global", 30, 30)]
+        ),
+        reply("<answer>D</answer>"),
+    ]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server), max_renders=2).run(task, scene_source)
+    observations = [s for s in episode.steps if type(s).__name__ == "ObservationStep"]
+    assert [o.render_number for o in observations] == [1, 2, None]
+    assert observations[2].error == "budget exhausted"
+    tools = [m for m in server.requests[1]["messages"] if m["role"] == "tool"]
+    assert len(tools) == 3 and tools[2]["content"].startswith("Refused")
+    assert "tools" not in server.requests[1]
+
+
+def test_invalid_camera_is_an_error_observation_and_the_loop_goes_on(task, scene_source):
+    script = [
+        reply("", [call(9, "global", 0, 0)]),
+        reply("", [call(2, "ego", 0, 0)]),
+        reply("<answer>B</answer>"),
+    ]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server)).run(task, scene_source)
+    assert episode.answer.choice == "B" and len(episode.renders) == 1
+    tool = next(m for m in server.requests[1]["messages"] if m["role"] == "tool")
+    assert "camera 9 does not exist" in tool["content"] and "1 to 4" in tool["content"]
+    # The invalid call did not use the budget: the next valid one is render 1.
+    assert episode.renders[0].render_number == 1
+
+
+def test_text_protocol_with_malformed_json(task, scene_source):
+    script = [
+        reply('<tool_call>{"name": "render_view", "arguments": {"camera": 1,}}</tool_call>'),
+        reply(
+            '<tool_call>{"name": "render_view", "arguments": {"camera": "2", '
+            '"mode": "Global", "azimuth": "45", "elevation": 30}}</tool_call>'
+        ),
+        reply("<answer>C</answer>"),
+    ]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server), protocol="text").run(task, scene_source)
+    assert episode.answer.choice == "C" and len(episode.renders) == 1
+    assert episode.renders[0].args.camera == 2 and episode.renders[0].args.mode == "global"
+    assert all("tools" not in request for request in server.requests)
+    system = server.requests[0]["messages"][0]["content"]
+    assert "<tools>" in system and "<tool_call>" in system
+    error_message = server.requests[1]["messages"][-1]
+    assert error_message["role"] == "user"
+    assert "<tool_response>" in texts_in(error_message)[0]
+    assert "not valid JSON" in texts_in(error_message)[0]
+    assert [m["role"] for m in server.requests[1]["messages"]] == [
+        "system",
+        "user",
+        "assistant",
+        "user",
+    ]
+
+
+def test_a_reply_without_an_answer_is_recorded_as_unparsed(task, scene_source):
+    with ChatServer([reply("I am not sure what to say.")]) as server:
+        episode = Think3DAgent(make_model(server)).run(task, scene_source)
+    assert episode.status == "unparsed"
+    assert episode.answer.choice is None and episode.answer.method == "none"
+
+
+def test_endless_invalid_calls_hit_the_turn_cap(task, scene_source):
+    script = [reply("", [call(0, "ego", 0, 0)]) for _ in range(4)] + [reply("no idea")]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server), max_renders=3, max_turns=4).run(
+            task, scene_source
+        )
+    assert len(server.requests) == 5 and "tools" not in server.requests[-1]
+    assert episode.status == "turn_limit"
+
+
+def test_http_429_is_retried_after_retry_after(task, scene_source):
+    waits: list[float] = []
+
+    def sleep(seconds):
+        waits.append(seconds)
+        time.sleep(seconds)
+
+    with ChatServer([error(429, retry_after="1"), reply("<answer>B</answer>")]) as server:
+        episode = Think3DAgent(make_model(server, sleep=sleep)).run(task, scene_source)
+    assert episode.answer.choice == "B"
+    assert waits == [1.0]
+    assert server.times[1] - server.times[0] >= 1.0
+    assert episode.steps[0].reply.attempts == 2
+
+
+def test_5xx_retries_with_backoff(task, scene_source):
+    waits: list[float] = []
+    with ChatServer([error(503), error(502), reply("<answer>A</answer>")]) as server:
+        episode = Think3DAgent(make_model(server, sleep=waits.append)).run(task, scene_source)
+    assert episode.answer.choice == "A" and len(waits) == 2 and waits[1] > waits[0]
+
+
+def test_timeouts_are_retried_then_recorded_as_a_failure(task, scene_source, tmp_path, caplog):
+    caplog.set_level(logging.DEBUG)
+    with ChatServer([stall(1.5), stall(1.5)]) as server:
+        model = make_model(server, timeout=0.3, attempts=2)
+        episode = Think3DAgent(model).run(task, scene_source)
+    assert episode.status == "model_error" and "APITimeoutError" in episode.error
+    assert len(server.requests) == 2
+    saved = episode.save(tmp_path / "failed").read_text()  # nothing lost
+    assert json.loads(saved)["status"] == "model_error"
+    assert SECRET not in saved and SECRET not in caplog.text and SECRET not in episode.error
+
+
+def test_the_api_key_never_reaches_trajectories_or_logs(task, scene_source, tmp_path, caplog):
+    caplog.set_level(logging.DEBUG)
+    with ChatServer(
+        [
+            error(429, retry_after="0"),
+            reply("", [call(1, "ego", 0, 0)]),
+            reply("<answer>A</answer>"),
+        ]
+    ) as server:
+        episode = Think3DAgent(make_model(server)).run(task, scene_source)
+    assert server.headers[0].get("authorization") == f"Bearer {SECRET}"  # it was sent...
+    text = episode.save(tmp_path / "e").read_text()
+    assert SECRET not in text and SECRET not in caplog.text  # ...and never written
+
+
+def test_lazy_reconstruction_happens_once_and_only_when_needed(task):
+    from ..recon.test_cache_and_api import FlatBackend
+
+    backend = FlatBackend()
+    images = [__import__("numpy").zeros((12, 16, 3), "uint8") + k for k in range(4)]
+    source = SceneSource.lazy(images, backend, cache=False)
+    script = [
+        reply("", [call(1, "ego", 0, 0)]),
+        reply("", [call(2, "ego", 10, 0)]),
+        reply("<answer>A</answer>"),
+    ]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server)).run(task, source)
+    assert backend.calls == 1 and episode.reconstruction["cache_hit"] is False
+    direct = SceneSource.lazy(images, backend, cache=False)
+    with ChatServer([reply("<answer>A</answer>")]) as server:
+        Think3DAgent(make_model(server)).run(task, direct)
+    assert backend.calls == 1 and not direct.loaded
+
+
+def test_no_tools_policy(task, scene_source):
+    with ChatServer([reply("<answer>B</answer>")]) as server:
+        episode = Think3DAgent(make_model(server), policy=Policy("no-tools")).run(
+            task, scene_source
+        )
+    assert episode.answer.choice == "B" and "tools" not in server.requests[0]
+    assert "render_view" not in server.requests[0]["messages"][0]["content"]
+
+
+def test_fixed_views_are_injected_without_asking(task, scene_source):
+    with ChatServer([reply("<answer>B</answer>")]) as server:
+        episode = Think3DAgent(make_model(server), policy=Policy("fixed")).run(task, scene_source)
+    request = server.requests[0]
+    assert "tools" not in request and len(server.requests) == 1
+    assert sum(images_in(m) for m in request["messages"]) == 6
+    text = dump(request)
+    assert "Render 1: camera 1, global, azimuth -45°, elevation 30°" in text
+    assert "Render 2: camera 1, global, azimuth 45°, elevation 30°" in text
+    assert len(episode.renders) == 2
+
+
+def test_random_views_are_seeded(task, scene_source):
+    def views(seed):
+        with ChatServer([reply("<answer>B</answer>")]) as server:
+            episode = Think3DAgent(make_model(server), policy=Policy("random", seed=seed)).run(
+                task, scene_source
+            )
+        return [r.args for r in episode.renders]
+
+    assert views(1) == views(1) and views(1) != views(2)
+    assert all(1 <= v.camera <= 4 and -90 <= v.elevation <= 90 for v in views(3))
+
+
+def test_self_refine_runs_three_rounds_without_tools(task, scene_source):
+    script = [
+        reply("<answer>A</answer>"),
+        reply("<answer>B</answer>"),
+        reply("On reflection <answer>C</answer>"),
+    ]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server), policy=Policy("self-refine")).run(
+            task, scene_source
+        )
+    assert len(server.requests) == 3 and episode.answer.choice == "C"
+    assert all("tools" not in r for r in server.requests)
+    assert "Review your previous answer" in dump(server.requests[2])
+    assert [m["role"] for m in server.requests[2]["messages"]] == [
+        "system",
+        "user",
+        "assistant",
+        "user",
+        "assistant",
+        "user",
+    ]
+
+
+def test_image_limit_keeps_originals_and_the_newest_render(task, scene_source):
+    script = [
+        reply("", [call(1, "ego", 0, 0)]),
+        reply("", [call(2, "ego", 0, 0)]),
+        reply("", [call(3, "ego", 0, 0)]),
+        reply("<answer>A</answer>"),
+    ]
+    with ChatServer(script) as server:
+        Think3DAgent(make_model(server), max_images=5).run(task, scene_source)
+    last = server.requests[-1]
+    assert sum(images_in(m) for m in last["messages"]) == 5
+    assert dump(last).count("image omitted") == 2
+    assert "Render 3" in dump(last["messages"][-2:])
+
+
+@pytest.mark.parametrize("protocol", ["native", "text"])
+def test_unknown_tool_name_is_reported(task, scene_source, protocol):
+    if protocol == "native":
+        first = reply("", [{"name": "move_camera", "arguments": {}}])
+    else:
+        first = reply('<tool_call>{"name": "move_camera", "arguments": {}}</tool_call>')
+    with ChatServer([first, reply("<answer>A</answer>")]) as server:
+        Think3DAgent(make_model(server), protocol=protocol).run(task, scene_source)
+    assert "unknown tool 'move_camera'" in dump(server.requests[1])
