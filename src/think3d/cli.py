@@ -198,6 +198,109 @@ def reconstruct_command(
 
 
 @app.command()
+def ask(
+    images: Annotated[
+        list[Path] | None, typer.Argument(help="Input images, in camera order (camera 1 first).")
+    ] = None,
+    question: Annotated[str, typer.Option(help="The question (options may be inline).")] = "",
+    option: Annotated[
+        list[str] | None, typer.Option(help="An answer option (repeat; lettered A, B, ...).")
+    ] = None,
+    model: Annotated[
+        str, typer.Option(help="openai:MODEL[@URL], gemini:MODEL or hf:REPO (see README).")
+    ] = "",
+    api_key: Annotated[
+        str | None, typer.Option(help="API key (else OPENAI_API_KEY / GEMINI_API_KEY).")
+    ] = None,
+    video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
+    frames: Annotated[int, typer.Option(help="Frames to sample from --video.")] = 7,
+    scene: Annotated[
+        Path | None, typer.Option(help="A precomputed scene (think3d reconstruct) to explore.")
+    ] = None,
+    max_renders: Annotated[int, typer.Option(help="Render budget K.")] = 3,
+    policy: Annotated[
+        str, typer.Option(help="think3d, no-tools, self-refine, fixed or random.")
+    ] = "think3d",
+    protocol: Annotated[
+        str | None, typer.Option(help="'native' tool calls or 'text' <tool_call> tags.")
+    ] = None,
+    backend: Annotated[str, typer.Option(help="Reconstruction backend: pi3 or colmap.")] = "pi3",
+    weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
+    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+    timeout: Annotated[float, typer.Option(help="Seconds per model request.")] = 120.0,
+    out: Annotated[Path | None, typer.Option(help="Folder for the trajectory.")] = None,
+) -> None:
+    """Ask a question about images; the model may explore the reconstructed scene."""
+    from think3d.agent import Policy, SceneSource, Task, Think3DAgent, encode_inputs
+    from think3d.models.spec import create_model, parse_model_spec
+    from think3d.recon import create_backend
+    from think3d.recon.preprocess import load_images, sample_video_frames
+
+    if not model:
+        raise Think3DError(
+            "--model is required, e.g. --model openai:gpt-4.1 or "
+            "--model openai:Qwen/Qwen3-VL-4B-Instruct@http://localhost:8000/v1"
+        )
+    if not question:
+        raise Think3DError("--question is required")
+    if bool(images) == (video is not None):
+        raise Think3DError("pass either IMAGES... or --video FILE (with --frames N)")
+    spec = parse_model_spec(model)
+    chat = create_model(spec, api_key=api_key, timeout=timeout)  # fails now without a key
+    chosen = Policy(policy)  # type: ignore[arg-type]
+    inputs = sample_video_frames(video, frames) if video else load_images(images or [])
+    options = {chr(ord("A") + k): text for k, text in enumerate(option or [])}
+    task = Task(question=question, images=encode_inputs(inputs, max_side=1024), options=options)
+    if scene is not None:
+        loaded = load_scene(scene)
+        if loaded.num_cameras != len(inputs):
+            raise Think3DError(
+                f"--scene has {loaded.num_cameras} cameras but {len(inputs)} "
+                "images were given; they must match one to one"
+            )
+        source = SceneSource.fixed(loaded)
+    else:
+        options_for_backend: dict[str, object] = {}
+        if backend == "pi3":
+            options_for_backend = {"weights": weights, "device": device}
+        source = SceneSource.lazy(inputs, create_backend(backend, **options_for_backend))
+    agent = Think3DAgent(
+        chat,
+        protocol=protocol or spec.default_protocol,  # type: ignore[arg-type]
+        max_renders=max_renders,
+        policy=chosen,
+    )
+    with console.status(f"asking {spec.model}"):
+        episode = agent.run(task, source)
+    folder = out or Path("runs") / "ask" / time.strftime("%Y%m%d-%H%M%S")
+    episode.save(folder)
+    from think3d.viz.trajectory_page import write_trajectory_page
+
+    page = write_trajectory_page(folder)
+    choice = episode.answer.choice if episode.answer else None
+    output.print(
+        f"answer: [bold]{choice or '(none)'}[/]  ({episode.status}, "
+        f"{len(episode.renders)} renders, {episode.usage.total_tokens} tokens)"
+    )
+    output.print(f"trajectory: {folder / 'trajectory.json'}  page: {page}")
+    if episode.status == "model_error":
+        raise Think3DError(f"the model failed: {episode.error}")
+
+
+@app.command()
+def show(
+    trajectory: Annotated[Path, typer.Argument(help="A trajectory folder or trajectory.json.")],
+    output_path: Annotated[
+        Path | None, typer.Option("--output", "-o", help="HTML file (default beside it).")
+    ] = None,
+) -> None:
+    """Write one self-contained HTML page showing a whole episode."""
+    from think3d.viz.trajectory_page import write_trajectory_page
+
+    output.print(f"[green]wrote[/] {write_trajectory_page(trajectory, output_path)}")
+
+
+@app.command()
 def info(scene_path: SceneArgument) -> None:
     """Summarise a scene: points, cameras, bounds, source."""
     scene = load_scene(scene_path)

@@ -14,6 +14,7 @@ from typing import Any, Literal
 from think3d._io import atomic_write_bytes
 from think3d.agent.tool import RenderArgs
 from think3d.answers import ParsedChoice
+from think3d.errors import InvalidInputError
 from think3d.models.base import ImagePart, ModelReply, ToolCall, Usage
 
 __all__ = [
@@ -213,5 +214,5 @@ def load_episode_json(path: str | os.PathLike[str]) -> dict[str, Any]:
         path = path / "trajectory.json"
     document = json.loads(path.read_text(encoding="utf-8"))
     if document.get("format") != "think3d-trajectory-v1":
-        raise ValueError(f"{path}: not a think3d trajectory")
+        raise InvalidInputError(f"{path}: not a think3d trajectory")
     return document

@@ -1,0 +1,93 @@
+"""The render_view tool: a valid JSON Schema that states the senses; validation and coercion."""
+
+from __future__ import annotations
+
+import json
+
+import jsonschema
+import pytest
+
+from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
+
+
+def test_schema_is_valid_json_schema_and_matches_the_validator():
+    schema = RENDER_VIEW.parameters(4)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    validator = jsonschema.Draft202012Validator(schema)
+    good = {"camera": 2, "mode": "global", "azimuth": 45, "elevation": 30}
+    assert validator.is_valid(good)
+    assert isinstance(validate_arguments(good, 4), RenderArgs)
+    for bad in (
+        {**good, "camera": 5},
+        {**good, "mode": "orbit"},
+        {**good, "azimuth": 181},
+        {**good, "elevation": -91},
+        {k: v for k, v in good.items() if k != "mode"},
+    ):
+        assert not validator.is_valid(bad)
+        assert isinstance(validate_arguments(bad, 4), ToolError)
+
+
+def test_description_states_the_angle_senses_in_words():
+    text = RENDER_VIEW.description + json.dumps(RENDER_VIEW.parameters(3))
+    for phrase in (
+        "azimuth > 0 shows the scene from further to that camera's right",
+        "elevation 90 is a top-down view",
+        "azimuth > 0 turns right",
+        "elevation > 0 looks up",
+        "1 to 3",
+    ):
+        assert phrase in text
+
+
+@pytest.mark.parametrize(
+    ("raw", "expected"),
+    [
+        (
+            '{"camera": "2", "mode": " Global ", "azimuth": "45", "elevation": "30.5"}',
+            RenderArgs(2, "global", 45.0, 30.5),
+        ),
+        (
+            {"camera": 3.0, "mode": "ego", "azimuth": -180, "elevation": 90},
+            RenderArgs(3, "ego", -180.0, 90.0),
+        ),
+        (
+            {"camera": 1, "mode": "EGO", "azimuth": "10°", "elevation": 0},
+            RenderArgs(1, "ego", 10.0, 0.0),
+        ),
+    ],
+)
+def test_coercion(raw, expected):
+    assert validate_arguments(raw, 3) == expected
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [
+        ("{not json", "not valid JSON"),
+        ("[1, 2]", "must be a JSON object"),
+        ({"camera": 1, "mode": "ego", "azimuth": 0}, "missing argument(s) elevation"),
+        (
+            {"camera": 1, "mode": "ego", "azimuth": 0, "elevation": 0, "zoom": 2},
+            "unknown argument(s) zoom",
+        ),
+        ({"camera": 0, "mode": "ego", "azimuth": 0, "elevation": 0}, "numbered 1 to 3"),
+        ({"camera": 1.5, "mode": "ego", "azimuth": 0, "elevation": 0}, "integer"),
+        ({"camera": True, "mode": "ego", "azimuth": 0, "elevation": 0}, "integer"),
+        ({"camera": 1, "mode": "top", "azimuth": 0, "elevation": 0}, "'global' or 'ego'"),
+        ({"camera": 1, "mode": "ego", "azimuth": "left", "elevation": 0}, "number of degrees"),
+        ({"camera": 1, "mode": "ego", "azimuth": 0, "elevation": 120}, "-90 to 90"),
+        ({"camera": 1, "mode": "ego", "azimuth": float("nan"), "elevation": 0}, "number"),
+    ],
+)
+def test_invalid_arguments_say_what_is_wrong_and_what_is_allowed(raw, message):
+    result = validate_arguments(raw, 3)
+    assert isinstance(result, ToolError)
+    assert message in result.message
+    assert result.message.startswith("Error:")
+
+
+def test_caption():
+    assert caption(2, RenderArgs(3, "global", 45.0, 30.0)) == (
+        "Render 2: camera 3, global, azimuth 45°, elevation 30°"
+    )

@@ -1,0 +1,79 @@
+"""Answer parsing on real model outputs (shared/data/blink) and constructed hard cases.
+
+On the 3 x 133 real BLINK Multi-view answers, our parser agrees with the official matcher's
+`prediction` on 396 of 399. The three differences (QwenVLMax items 38, 88 and 128) are replies
+that never commit to an option: the official matcher returns "(Z)" (no answer) and we return
+None; both count as wrong. Unlike the official matcher we need no LLM call: the official
+pipeline asked an LLM for GPT-4o's 24 replies that only say "moving to the right"; we read
+the option text of the leading sentence and agree with it on all 24.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from think3d.answers import answer_blocks, parse_choice
+
+BLINK_OPTIONS = {"A": "left", "B": "right"}  # the Multi-view Reasoning options
+
+
+@pytest.mark.parametrize("model", ["GPT4o", "GPT4Turbo", "QwenVLMax"])
+def test_agreement_with_the_official_matcher_on_real_outputs(shared_copy, model):
+    path = shared_copy(f"blink/outputs_{model}_Multi-view_Reasoning.json")
+    items = json.loads(path.read_text())["val"]
+    assert len(items) == 133
+    disagreements = []
+    for item in items:
+        parsed = parse_choice(item["full_prediction"], BLINK_OPTIONS)
+        ours = f"({parsed.choice})" if parsed.choice else None
+        if ours != item["prediction"]:
+            disagreements.append((item["idx"], ours, item["prediction"]))
+    expected = {
+        "GPT4o": [],
+        "GPT4Turbo": [],
+        "QwenVLMax": [
+            ("val_Multi-view_Reasoning_38", None, "(Z)"),
+            ("val_Multi-view_Reasoning_88", None, "(Z)"),
+            ("val_Multi-view_Reasoning_128", None, "(Z)"),
+        ],
+    }
+    assert disagreements == expected[model]
+
+
+@pytest.mark.parametrize(
+    ("text", "choice", "method"),
+    [
+        ("<answer>B</answer>", "B", "tag"),
+        ("<ANSWER> (c) </ANSWER>", "C", "tag"),
+        ("Reasoning about A and D... <answer>B. right</answer>", "B", "tag"),
+        ("<answer>right</answer>", "B", "tag"),  # the option's own text
+        ("<answer>A</answer> wait, no: <answer>D</answer>", "D", "tag_multiple"),
+        ("(B)", "B", "bare"),
+        ("b.", "B", "bare"),
+        ("Option A looks wrong because... so the answer is (D).", "D", "phrase"),
+        ("A is tempting. However, the correct option is:\n\n(C) above", "C", "phrase"),
+        ("Final Answer: **B**", "B", "phrase"),
+        ("I pick (A) since it matches.", "A", "option_token"),
+        ("It moves to the right.", "B", "option_text"),
+        ("I considered left and right but cannot tell.", None, "none"),
+        ("", None, "none"),
+        (None, None, "none"),
+        ("<answer></answer>", None, "none"),
+    ],
+)
+def test_hard_cases(text, choice, method):
+    options = {"A": "left", "B": "right", "C": "above", "D": "behind"}
+    parsed = parse_choice(text, options)
+    assert (parsed.choice, parsed.method) == (choice, method)
+    assert parsed.strict == (method == "tag")
+
+
+def test_letters_outside_the_options_are_ignored():
+    assert parse_choice("<answer>E</answer>", ["A", "B"]).choice is None
+    assert parse_choice("The answer is E.", ["A", "B"]).method == "none"
+
+
+def test_answer_blocks():
+    assert answer_blocks("x <answer> 3.5 m </answer> y <Answer>B</Answer>") == ["3.5 m", "B"]
