@@ -34,12 +34,21 @@ case "$task" in
     demo)
         ensure_env
         mkdir -p out
-        "$VENV/bin/think3d" demo-scene -o out/demo.npz
+        "$VENV/bin/think3d" demo-scene -o out/demo.npz --images out/demo_images
         "$VENV/bin/think3d" render out/demo.npz --camera 2 --mode global --azimuth 45 \
             --elevation 30 -o out/global_cam2_az45_el30.png
         "$VENV/bin/think3d" render out/demo.npz --camera 1 --mode ego --azimuth 60 \
             -o out/ego_cam1_az60.png
         "$VENV/bin/think3d" views out/demo.npz -o out/views.png
+        # With a model configured (e.g. THINK3D_MODEL=openai:gpt-4.1 and OPENAI_API_KEY, or
+        # openai:Qwen/Qwen3-VL-4B-Instruct@http://localhost:8000/v1), ask about the room.
+        if [[ -n "${THINK3D_MODEL:-}" ]]; then
+            "$VENV/bin/think3d" ask out/demo_images/image_{1,2,3,4}.png --scene out/demo.npz \
+                --question "Is the red cube to the left or to the right of camera 1?" \
+                --option left --option right --model "$THINK3D_MODEL" --out out/ask
+        else
+            echo "set THINK3D_MODEL to also run 'think3d ask' on the demo room (see README)"
+        fi
         ;;
     test)
         ensure_env

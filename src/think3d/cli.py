@@ -128,13 +128,19 @@ def demo_scene(
     output_path: Annotated[Path, typer.Option("--output", "-o", help="Scene .npz to write.")],
     width: Annotated[int, typer.Option(help="Width of each synthetic input image.")] = 320,
     height: Annotated[int, typer.Option(help="Height of each synthetic input image.")] = 240,
+    images: Annotated[
+        Path | None, typer.Option(help="Also write the four camera images (image_k.png) here.")
+    ] = None,
 ) -> None:
     """Build a small synthetic room with colored objects and four cameras (exact geometry)."""
-    from think3d.synthetic import demo_room
+    from think3d.synthetic import demo_room_views
 
     with console.status("ray-casting the demo room"):
-        scene = demo_room(width, height)
+        scene, views = demo_room_views(width, height)
     scene.save(output_path)
+    for number, view in enumerate(views, start=1):
+        if images is not None:
+            save_image(view, images / f"image_{number}.png")
     output.print(
         f"[green]wrote[/] {output_path}  ({scene.num_points:,} points, {scene.num_cameras} cameras)"
     )

@@ -20,7 +20,8 @@ from think3d.errors import InvalidInputError
 from think3d.geometry import look_at
 from think3d.scene import Camera, Scene, scene_from_rgbd
 
-__all__ = ["Box", "demo_room", "pinhole", "raycast", "scene_from_boxes"]
+__all__ = ["Box", "demo_room", "demo_room_views", "pinhole", "raycast", "scene_from_boxes",
+           "views_of_boxes"]
 
 Face = Literal["-x", "+x", "-y", "+y", "-z", "+z"]
 _FACES: tuple[Face, ...] = ("-x", "+x", "-y", "+y", "-z", "+z")
@@ -137,17 +138,28 @@ def _block_noise(points: np.ndarray, cell: float) -> np.ndarray:
 
 def scene_from_boxes(boxes: Sequence[Box], cameras: Sequence[Camera], *, name: str) -> Scene:
     """Ray-cast every camera and back-project the RGB-D images into one exact scene."""
+    return views_of_boxes(boxes, cameras, name=name)[0]
+
+
+def views_of_boxes(
+    boxes: Sequence[Box], cameras: Sequence[Camera], *, name: str
+) -> tuple[Scene, list[np.ndarray]]:
+    """The exact scene and the RGB images its cameras saw (the inputs of a question)."""
     rendered = [raycast(boxes, camera) for camera in cameras]
-    return scene_from_rgbd(
-        [image for image, _ in rendered],
-        [depth for _, depth in rendered],
-        cameras,
-        source={"backend": "synthetic", "name": name},
-    )
+    images = [image for image, _ in rendered]
+    scene = scene_from_rgbd(images, [depth for _, depth in rendered], cameras,
+                            source={"backend": "synthetic", "name": name})
+    return scene, images
 
 
 def demo_room(width: int = 320, height: int = 240) -> Scene:
-    """A small room with distinct colored objects, seen by four cameras.
+    """The demo room's scene (see :func:`demo_room_views`)."""
+    return demo_room_views(width, height)[0]
+
+
+def demo_room_views(width: int = 320, height: int = 240) -> tuple[Scene, list[np.ndarray]]:
+    """A small room with distinct colored objects, seen by four cameras: the exact scene and
+    the four RGB images.
 
     Camera 1 stands at the origin looking along +z. A red cube stands to its right, a blue one
     to its left, a green cube on a table ahead, a yellow box far right, a magenta one far left;
@@ -188,4 +200,4 @@ def demo_room(width: int = 320, height: int = 240) -> Scene:
         )
         for eye, target in eyes_targets
     ]
-    return scene_from_boxes(boxes, cameras, name="demo_room")
+    return views_of_boxes(boxes, cameras, name="demo_room")
