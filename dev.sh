@@ -65,7 +65,7 @@ case "$task" in
         ;;
     bench)
         ensure_env
-        for script in bench/*.py; do
+        for script in bench/[!_]*.py; do
             echo "==> $script"
             "$VENV/bin/python" "$script" "$@"
         done

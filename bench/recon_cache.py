@@ -11,14 +11,13 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-import statistics  # noqa: E402
 import tempfile  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from _timing import median_ms  # noqa: E402
 from think3d.recon import ReconstructionSettings, SceneCache, cache_key, reconstruct  # noqa: E402
 from think3d.recon.preprocess import load_images  # noqa: E402
 from think3d.synthetic import demo_room  # noqa: E402
@@ -35,16 +34,6 @@ class StoredBackend:
 
     def reconstruct(self, images, settings, progress=None):
         return self.scene
-
-
-def median_ms(function, repeats: int = 9) -> float:
-    function()
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        samples.append((time.perf_counter() - start) * 1000)
-    return statistics.median(samples)
 
 
 def main() -> None:

@@ -17,15 +17,13 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUM
 
 import argparse  # noqa: E402
 import functools  # noqa: E402
-import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
-import time  # noqa: E402
-from collections.abc import Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from _timing import median_ms  # noqa: E402
 from think3d import RenderOptions, Scene, encode_image, render_view  # noqa: E402
 from think3d.geometry import make_view  # noqa: E402
 from think3d.scene import Camera  # noqa: E402
@@ -64,16 +62,6 @@ def numpy_zbuffer(
             inside = (uu >= 0) & (uu < camera.width) & (vv >= 0) & (vv < camera.height)
             image[(vv * camera.width + uu)[inside]] = shown[inside]
     return image.reshape(camera.height, camera.width, 3)
-
-
-def median_ms(function: Callable[[], object], repeats: int) -> float:
-    function()  # warm-up (JIT, caches)
-    samples = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        function()
-        samples.append((time.perf_counter() - started) * 1000)
-    return statistics.median(samples)
 
 
 def jit_start_up(cold: bool) -> float:

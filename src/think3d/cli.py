@@ -169,20 +169,14 @@ def reconstruct_command(
     ] = None,
 ) -> None:
     """Reconstruct images (or video frames) into a scene: points, colors, one camera each."""
-    from think3d.recon import ReconstructionSettings, SceneCache, create_backend, reconstruct
-    from think3d.recon.preprocess import load_images, sample_video_frames
-    from think3d.threads import current_threads
+    from think3d.recon import ReconstructionSettings, SceneCache, reconstruct
 
-    if bool(images) == (video is not None):
-        raise Think3DError("pass either IMAGES... or --video FILE (with --frames N)")
+    _check_inputs(images, video)
     settings = ReconstructionSettings(conf_threshold=conf_threshold, max_points=max_points)
     with console.status("loading images") as status:
-        inputs = sample_video_frames(video, frames) if video else load_images(images or [])
+        inputs = _load_inputs(images, video, frames)
         status.update("preparing the backend")
-        options: dict[str, object] = {"threads": current_threads()}
-        if backend == "pi3":
-            options |= {"weights": weights, "device": device}
-        reconstructor = create_backend(backend, **options)
+        reconstructor = _reconstructor(backend, weights, device)
         result = reconstruct(
             inputs,
             reconstructor,
@@ -239,8 +233,6 @@ def ask(
     """Ask a question about images; the model may explore the reconstructed scene."""
     from think3d.agent import Policy, SceneSource, Task, Think3DAgent, encode_inputs
     from think3d.models.spec import create_model, parse_model_spec
-    from think3d.recon import create_backend
-    from think3d.recon.preprocess import load_images, sample_video_frames
 
     if not model:
         raise Think3DError(
@@ -249,12 +241,11 @@ def ask(
         )
     if not question:
         raise Think3DError("--question is required")
-    if bool(images) == (video is not None):
-        raise Think3DError("pass either IMAGES... or --video FILE (with --frames N)")
+    _check_inputs(images, video)
     spec = parse_model_spec(model)
     chat = create_model(spec, api_key=api_key, timeout=timeout)  # fails now without a key
     chosen = Policy(policy)  # type: ignore[arg-type]
-    inputs = sample_video_frames(video, frames) if video else load_images(images or [])
+    inputs = _load_inputs(images, video, frames)
     options = {chr(ord("A") + k): text for k, text in enumerate(option or [])}
     task = Task(question=question, images=encode_inputs(inputs, max_side=1024), options=options)
     if scene is not None:
@@ -266,10 +257,7 @@ def ask(
             )
         source = SceneSource.fixed(loaded)
     else:
-        options_for_backend: dict[str, object] = {}
-        if backend == "pi3":
-            options_for_backend = {"weights": weights, "device": device}
-        source = SceneSource.lazy(inputs, create_backend(backend, **options_for_backend))
+        source = SceneSource.lazy(inputs, _reconstructor(backend, weights, device))
     agent = Think3DAgent(
         chat,
         protocol=protocol or spec.default_protocol,  # type: ignore[arg-type]
@@ -344,6 +332,29 @@ def export(
         output.print(f"[green]wrote[/] {scene.export_ply(ply)}")
     if cameras is not None:
         output.print(f"[green]wrote[/] {scene.export_cameras_json(cameras)}")
+
+
+def _check_inputs(images: list[Path] | None, video: Path | None) -> None:
+    if bool(images) == (video is not None):
+        raise Think3DError("pass either IMAGES... or --video FILE (with --frames N)")
+
+
+def _load_inputs(images: list[Path] | None, video: Path | None, frames: int) -> list:
+    """The input images as RGB arrays: the given files, or frames sampled from the video."""
+    from think3d.recon.preprocess import load_images, sample_video_frames
+
+    return sample_video_frames(video, frames) if video else load_images(images or [])
+
+
+def _reconstructor(backend: str, weights: Path | None, device: str):
+    """A reconstruction backend from the command-line options."""
+    from think3d.recon import create_backend
+    from think3d.threads import current_threads
+
+    options: dict[str, object] = {"threads": current_threads()}
+    if backend == "pi3":
+        options |= {"weights": weights, "device": device}
+    return create_backend(backend, **options)
 
 
 def _view_mode(mode: str) -> ViewMode:

@@ -20,8 +20,15 @@ from think3d.errors import InvalidInputError
 from think3d.geometry import look_at
 from think3d.scene import Camera, Scene, scene_from_rgbd
 
-__all__ = ["Box", "demo_room", "demo_room_views", "pinhole", "raycast", "scene_from_boxes",
-           "views_of_boxes"]
+__all__ = [
+    "Box",
+    "demo_room",
+    "demo_room_views",
+    "pinhole",
+    "raycast",
+    "scene_from_boxes",
+    "views_of_boxes",
+]
 
 Face = Literal["-x", "+x", "-y", "+y", "-z", "+z"]
 _FACES: tuple[Face, ...] = ("-x", "+x", "-y", "+y", "-z", "+z")
@@ -147,8 +154,12 @@ def views_of_boxes(
     """The exact scene and the RGB images its cameras saw (the inputs of a question)."""
     rendered = [raycast(boxes, camera) for camera in cameras]
     images = [image for image, _ in rendered]
-    scene = scene_from_rgbd(images, [depth for _, depth in rendered], cameras,
-                            source={"backend": "synthetic", "name": name})
+    scene = scene_from_rgbd(
+        images,
+        [depth for _, depth in rendered],
+        cameras,
+        source={"backend": "synthetic", "name": name},
+    )
     return scene, images
 
 
