@@ -84,10 +84,18 @@ def stall(seconds: float) -> Entry:
 
 
 class ChatServer:
-    """``with ChatServer(script) as server: ... server.base_url ... server.requests``."""
+    """``with ChatServer(script) as server: ... server.base_url ... server.requests``.
 
-    def __init__(self, script: list[Entry] | None = None) -> None:
+    ``responder``, when given, answers each request from its body instead of the script
+    (order-independent, for concurrent clients); ``delay`` slows every reply.
+    """
+
+    def __init__(
+        self, script: list[Entry] | None = None, *, responder: Any = None, delay: float = 0.0
+    ) -> None:
         self.script = list(script or [])
+        self.responder = responder
+        self.delay = delay
         self.requests: list[dict[str, Any]] = []
         self.headers: list[dict[str, str]] = []
         self.times: list[float] = []
@@ -105,7 +113,12 @@ class ChatServer:
                     server.requests.append(body)
                     server.headers.append(dict(self.headers))
                     server.times.append(time.monotonic())
-                    entry = server.script.pop(0) if server.script else error(500)
+                    if server.responder is not None:
+                        entry = server.responder(body)
+                    else:
+                        entry = server.script.pop(0) if server.script else error(500)
+                if server.delay:
+                    time.sleep(server.delay)
                 if entry.kind == "stall":
                     time.sleep(entry.seconds)
                     entry = reply("<answer>A</answer>")

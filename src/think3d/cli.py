@@ -294,6 +294,225 @@ def show(
     output.print(f"[green]wrote[/] {write_trajectory_page(trajectory, output_path)}")
 
 
+cache_app = typer.Typer(help="The reconstruction cache.", no_args_is_help=True)
+app.add_typer(cache_app, name="cache")
+
+
+@app.command()
+def score(
+    predictions: Annotated[
+        Path, typer.Argument(help="JSONL: id, output [, answer, options, category].")
+    ],
+    benchmark: Annotated[str, typer.Option(help="blink, mindcube or vsibench.")],
+    data_dir: Annotated[Path | None, typer.Option(help="Benchmark files (for answers).")] = None,
+    output_path: Annotated[
+        Path | None, typer.Option("--output", "-o", help="Scored JSONL (default: beside).")
+    ] = None,
+) -> None:
+    """Re-score model outputs produced anywhere, without running a model."""
+    import json as json_module
+
+    from think3d.bench.scoring import accuracy, score_answer
+
+    try:
+        rows = [
+            json_module.loads(line) for line in predictions.read_text().splitlines() if line.strip()
+        ]
+    except (OSError, ValueError) as exc:
+        raise Think3DError(f"{predictions}: not a readable JSONL file ({exc})") from None
+    known: dict = {}
+    if any("answer" not in row for row in rows):
+        from think3d.bench.datasets import load_benchmark
+
+        known = {
+            s.id: s
+            for s in load_benchmark(
+                benchmark,
+                "all" if benchmark == "vsibench" else "tiny" if benchmark == "mindcube" else "val",
+                data_dir,
+            )
+        }
+    scored_rows = []
+    for row in rows:
+        sample = known.get(row.get("id"))
+        answer = row.get("answer") or (sample.answer if sample else None)
+        if answer is None:
+            raise Think3DError(f"{row.get('id')}: no answer in the file or the data set")
+        options = row.get("options") or (sample.options if sample else {})
+        category = row.get("category") or (sample.category if sample else "all")
+        result = score_answer(row.get("output", ""), str(answer).strip("() "), benchmark, options)
+        scored_rows.append(
+            {
+                **row,
+                "answer": str(answer).strip("() ").upper(),
+                "category": category,
+                "prediction": result.prediction,
+                "method": result.method,
+                "correct": result.correct,
+            }
+        )
+    target = output_path or predictions.with_suffix(".scored.jsonl")
+    from think3d._io import atomic_write_bytes
+
+    atomic_write_bytes(target, "".join(json_module.dumps(r) + "\n" for r in scored_rows).encode())
+    table = Table(title=f"{benchmark}: {len(scored_rows)} outputs")
+    for column in ("category", "n", "accuracy %", "unparsed"):
+        table.add_column(column)
+    categories = sorted({r["category"] for r in scored_rows})
+    for category in [*categories, "overall"]:
+        group = [r for r in scored_rows if category in ("overall", r["category"])]
+        table.add_row(
+            category,
+            str(len(group)),
+            f"{accuracy(r['correct'] for r in group):.2f}",
+            str(sum(r["method"] == "none" for r in group)),
+        )
+    output.print(table)
+    output.print(f"[green]wrote[/] {target}")
+
+
+@app.command("eval")
+def evaluate(
+    benchmark: Annotated[str, typer.Option(help="mindcube, blink or vsibench.")],
+    model: Annotated[str, typer.Option(help="Model spec (see README).")],
+    out: Annotated[Path, typer.Option(help="Run folder (rerun the command to resume).")],
+    subset: Annotated[
+        str, typer.Option(help="mindcube: tiny|paper; blink: val; vsibench: tiny.")
+    ] = "tiny",
+    policy: Annotated[
+        str, typer.Option(help="think3d, no-tools, self-refine, fixed, random.")
+    ] = "think3d",
+    runs: Annotated[int, typer.Option(help="Runs per sample.")] = 1,
+    temperature: Annotated[float, typer.Option(help="Sampling temperature.")] = 0.0,
+    concurrency: Annotated[int, typer.Option(help="Episodes in flight.")] = 8,
+    ablate: Annotated[
+        str | None, typer.Option(help="no-anchor, no-camera-choice or no-ego.")
+    ] = None,
+    max_renders: Annotated[int, typer.Option(help="Render budget K.")] = 3,
+    protocol: Annotated[str | None, typer.Option(help="native or text.")] = None,
+    limit: Annotated[int | None, typer.Option(help="Only the first N samples.")] = None,
+    data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
+    backend: Annotated[str, typer.Option(help="Reconstruction backend.")] = "pi3",
+    weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
+    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+    api_key: Annotated[str | None, typer.Option(help="API key.")] = None,
+    timeout: Annotated[float, typer.Option(help="Seconds per model request.")] = 120.0,
+) -> None:
+    """Evaluate a model on a benchmark: concurrent, resumable, every trajectory saved."""
+    from think3d.agent import Policy, SceneSource, Think3DAgent
+    from think3d.agent.tool import RENDER_VIEW
+    from think3d.bench.datasets import load_benchmark
+    from think3d.bench.runner import run_eval
+    from think3d.models.spec import create_model, parse_model_spec
+
+    spec = parse_model_spec(model)
+    chat = create_model(spec, api_key=api_key, timeout=timeout, temperature=temperature)
+    tool = RENDER_VIEW.ablated(ablate)  # type: ignore[arg-type]
+    agent = Think3DAgent(
+        chat,
+        protocol=protocol or spec.default_protocol,  # type: ignore[arg-type]
+        max_renders=max_renders,
+        policy=Policy(policy),
+        tool=tool,
+    )  # type: ignore[arg-type]
+    samples = load_benchmark(benchmark, subset, data_dir)[:limit]
+    reconstructor = (
+        None if policy in ("no-tools", "self-refine") else _reconstructor(backend, weights, device)
+    )
+
+    def scene_for(sample, images):
+        return SceneSource.lazy(images, reconstructor or backend)
+
+    settings = {
+        "benchmark": benchmark,
+        "subset": subset,
+        "model": chat.model_id,
+        "policy": policy,
+        "runs": runs,
+        "temperature": temperature,
+        "ablation": ablate,
+        "max_renders": max_renders,
+        "protocol": agent.protocol,
+        "samples": [s.id for s in samples],
+    }
+    with _progress() as progress:
+        task = progress.add_task(f"{benchmark} · {spec.model}", total=len(samples) * runs)
+        tokens = {"n": 0}
+
+        def on_result(row):
+            tokens["n"] += sum((row.get("tokens") or {}).values())
+            progress.advance(task)
+            progress.update(
+                task, description=f"{benchmark} · {spec.model} · {tokens['n']:,} tokens"
+            )
+
+        from think3d.bench.runner import read_results
+
+        progress.update(
+            task, completed=len([r for r in read_results(out) if r.get("status") != "model_error"])
+        )
+        run_eval(
+            samples,
+            agent,
+            out,
+            runs=runs,
+            concurrency=concurrency,
+            scene_for=scene_for,
+            settings=settings,
+            on_result=on_result,
+        )
+    rows = read_results(out)
+    correct = sum(bool(r["correct"]) for r in rows)
+    output.print(
+        f"{len(rows)} results in {out / 'results.jsonl'}: {correct} correct "
+        f"({100 * correct / max(1, len(rows)):.1f} %); `think3d report {out}` for "
+        "tables"
+    )
+
+
+@app.command()
+def report(
+    folders: Annotated[list[Path], typer.Argument(help="Run folders (think3d eval --out).")],
+    baseline: Annotated[Path | None, typer.Option(help="Run to show deltas against.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Report folder.")] = None,
+) -> None:
+    """Paper-style tables (mean ± std over runs), tool use, efficiency and view heatmaps."""
+    from think3d.bench.report import write_report
+
+    target = out or folders[0] / "report"
+    write_report(folders, target, baseline)
+    output.print((target / "report.md").read_text())
+    output.print(f"[green]wrote[/] {target}")
+
+
+@cache_app.command("build")
+def cache_build(
+    benchmark: Annotated[str, typer.Option(help="mindcube, blink or vsibench.")],
+    subset: Annotated[str, typer.Option(help="Which subset.")] = "tiny",
+    shard: Annotated[str, typer.Option(help="i/n: this process takes every n-th sample.")] = "0/1",
+    data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
+    backend: Annotated[str, typer.Option(help="Reconstruction backend.")] = "pi3",
+    weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
+    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+) -> None:
+    """Precompute the reconstructions of a benchmark (shardable across processes/GPUs)."""
+    from think3d.bench.datasets import load_benchmark
+    from think3d.recon import reconstruct
+
+    index, _, count = shard.partition("/")
+    if not (index.isdigit() and count.isdigit() and int(index) < int(count)):
+        raise Think3DError(f"--shard {shard!r}: use i/n with 0 <= i < n, e.g. 0/4")
+    samples = load_benchmark(benchmark, subset, data_dir)[int(index) :: int(count)]
+    reconstructor = _reconstructor(backend, weights, device)
+    hits = 0
+    with _progress() as progress:
+        task = progress.add_task(f"reconstructing {benchmark} shard {shard}", total=len(samples))
+        for sample in samples:
+            hits += reconstruct(sample.load_images(), reconstructor).cache_hit
+            progress.advance(task)
+    output.print(f"{len(samples)} scenes cached ({hits} were already there)")
+
+
 @app.command()
 def info(scene_path: SceneArgument) -> None:
     """Summarise a scene: points, cameras, bounds, source."""

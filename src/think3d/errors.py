@@ -10,6 +10,8 @@ Errors are split by fault (see docs/architecture.md):
   the exact ``pip install`` line.
 * :class:`MissingWeightsError` means model weights could not be found; the message says where
   to get them and how to point think3d at them.
+* :class:`MissingDataError` means a benchmark's files are not available; the message says
+  what to download where.
 * :class:`ModelError` means a model backend failed (HTTP errors after retries, timeouts, a
   malformed response); the agent records it in the episode instead of losing the work.
 * :class:`MissingCredentialsError` means no API key or server is configured for a model; it is
@@ -25,6 +27,7 @@ from __future__ import annotations
 __all__ = [
     "InvalidInputError",
     "MissingCredentialsError",
+    "MissingDataError",
     "MissingDependencyError",
     "MissingWeightsError",
     "ModelError",
@@ -64,3 +67,7 @@ class ModelError(Think3DError):
 
 class MissingCredentialsError(Think3DError):
     """No API key or server is configured for a model; the message says what to set."""
+
+
+class MissingDataError(Think3DError, FileNotFoundError):
+    """Benchmark data is not available locally; the message says what to download where."""

@@ -36,12 +36,14 @@ __all__ = [
     "View",
     "ViewMode",
     "ViewOptions",
+    "default_anchor",
     "delta_rotation",
     "ego_camera",
     "global_camera",
     "global_scene_rotation",
     "look_at",
     "make_view",
+    "make_view_from",
     "output_size",
     "validate_angles",
 ]
@@ -274,6 +276,18 @@ def global_camera(
     return View(camera=camera, near=distance / zoom if distance > 0 else None)
 
 
+def default_anchor(scene: Scene) -> Camera:
+    """A global camera tied to no input camera (the "no camera anchor" ablation).
+
+    It has camera 1's intrinsics and looks along the world's +z axis (camera 1's forward after
+    re-anchoring) at the scene center from one scene radius behind it; orbits and the back-off
+    then work as for any anchor.
+    """
+    first = scene.camera(1)
+    position = scene.center - np.array([0.0, 0.0, scene.radius])
+    return Camera(K=first.K, R=np.eye(3), t=position, width=first.width, height=first.height)
+
+
 def _back_off_distance(camera: Camera, points_world: np.ndarray, fraction: float) -> float:
     """Smallest backward move along the optical axis that fits ``fraction`` of the points.
 
@@ -322,8 +336,23 @@ def make_view(
     Raises:
         InvalidInputError: unknown mode, camera number or out-of-range angle.
     """
+    return make_view_from(
+        scene, scene.camera(camera), mode, azimuth, elevation, size, options=options
+    )
+
+
+def make_view_from(
+    scene: Scene,
+    anchor: Camera,
+    mode: ViewMode,
+    azimuth: float,
+    elevation: float,
+    size: int | tuple[int, int] = 512,
+    *,
+    options: ViewOptions | None = None,
+) -> View:
+    """:func:`make_view` with any anchor camera (e.g. :func:`default_anchor`)."""
     options = options or ViewOptions()
-    anchor = scene.camera(camera)
     azimuth, elevation = validate_angles(azimuth, elevation)
     if isinstance(size, int | np.integer):
         dims = output_size(anchor.width, anchor.height, int(size))

@@ -29,7 +29,7 @@ from PIL import Image, ImageDraw, ImageFont
 from think3d import _kernels
 from think3d._checks import check_array
 from think3d.errors import InvalidInputError
-from think3d.geometry import ViewMode, ViewOptions, make_view
+from think3d.geometry import ViewMode, ViewOptions, make_view_from
 from think3d.scene import Camera, Scene
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "RenderResult",
     "render_points",
     "render_view",
+    "render_view_from",
 ]
 
 RGB = tuple[int, int, int]
@@ -273,8 +274,36 @@ def render_view(
     Returns:
         A :class:`RenderResult`; ``labels`` lists the drawn camera numbers and their boxes.
     """
+    return render_view_from(
+        scene,
+        scene.camera(camera),
+        mode,
+        azimuth,
+        elevation,
+        size,
+        view=view,
+        options=options,
+        glyphs=glyphs,
+        anchor_number=camera,
+    )
+
+
+def render_view_from(
+    scene: Scene,
+    anchor: Camera,
+    mode: ViewMode,
+    azimuth: float = 0.0,
+    elevation: float = 0.0,
+    size: int | tuple[int, int] = 512,
+    *,
+    view: ViewOptions | None = None,
+    options: RenderOptions | None = None,
+    glyphs: bool | None = None,
+    anchor_number: int | None = None,
+) -> RenderResult:
+    """:func:`render_view` from any anchor camera; ``anchor_number`` is highlighted."""
     options = options or _VIEW_DEFAULTS
-    view_spec = make_view(scene, camera, mode, azimuth, elevation, size, options=view)
+    view_spec = make_view_from(scene, anchor, mode, azimuth, elevation, size, options=view)
     render_camera = view_spec.camera
     near = options.near if options.near is not None else 1e-3 * scene.radius
     if view_spec.near is not None:
@@ -291,7 +320,7 @@ def render_view(
         float(point_size) if point_size is not None else 0.0,
     )
     if glyphs if glyphs is not None else mode == "global":
-        labels = draw_camera_glyphs(result.image, scene, render_camera, anchor=camera)
+        labels = draw_camera_glyphs(result.image, scene, render_camera, anchor=anchor_number)
         result = RenderResult(
             image=result.image,
             depth=result.depth,

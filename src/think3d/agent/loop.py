@@ -24,14 +24,21 @@ from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, Use
 from think3d.agent.prompts import render_prompt
 from think3d.agent.protocols import ProtocolName, build_messages, read_tool_calls
 from think3d.agent.scene_source import SceneSource
-from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
+from think3d.agent.tool import (
+    RENDER_VIEW,
+    RenderArgs,
+    ToolError,
+    ToolSpec,
+    caption,
+    validate_arguments,
+)
 from think3d.answers import parse_choice
 from think3d.errors import InvalidInputError, ModelError
-from think3d.geometry import ViewOptions
+from think3d.geometry import ViewOptions, default_anchor
 from think3d.images import encode_image
 from think3d.models.base import ImagePart, Model, ToolCall
 from think3d.recon.preprocess import load_images
-from think3d.render import RenderOptions, render_view
+from think3d.render import RenderOptions, render_view_from
 
 __all__ = ["POLICIES", "Policy", "PolicyName", "Think3DAgent", "encode_inputs"]
 
@@ -78,6 +85,7 @@ class Think3DAgent:
         max_images: image limit of the model, or ``None`` (see ``protocols``).
         render_size: long side of renders in pixels.
         policy: exploration policy.
+        tool: the render tool, or one of its ablations (``RENDER_VIEW.ablated("no-ego")``).
     """
 
     model: Model
@@ -89,6 +97,7 @@ class Think3DAgent:
     policy: Policy = field(default_factory=Policy)
     view_options: ViewOptions | None = None
     render_options: RenderOptions | None = None
+    tool: ToolSpec = RENDER_VIEW
 
     def __post_init__(self) -> None:
         if self.protocol not in ("native", "text"):
@@ -140,7 +149,7 @@ class Think3DAgent:
         return self.max_turns if self.max_turns is not None else 2 * self.max_renders + 2
 
     def _system_prompt(self, task: Task, scene: SceneSource) -> str:
-        schema = json.dumps(RENDER_VIEW.openai_schema(len(task.images)))
+        schema = json.dumps(self.tool.openai_schema(len(task.images)))
         return render_prompt(
             "system",
             num_images=len(task.images),
@@ -153,7 +162,7 @@ class Think3DAgent:
     def _ask(self, episode: Episode, tools: bool) -> ModelStep:
         messages = build_messages(episode, self.protocol, self.max_images)
         schemas = (
-            [RENDER_VIEW.openai_schema(len(episode.task.images))]
+            [self.tool.openai_schema(len(episode.task.images))]
             if tools and self.protocol == "native"
             else None
         )
@@ -200,7 +209,7 @@ class Think3DAgent:
     def _execute(
         self, episode: Episode, scene: SceneSource, call: ToolCall, number: int
     ) -> ObservationStep:
-        checked = validate_arguments(call.arguments, len(episode.task.images), call.name)
+        checked = validate_arguments(call.arguments, len(episode.task.images), call.name, self.tool)
         if isinstance(checked, ToolError):
             return ObservationStep(call=call, text=checked.message, error=checked.message)
         return self._render(episode, scene, checked, number, call)
@@ -217,16 +226,23 @@ class Think3DAgent:
         if loaded.reconstructed_now:
             episode.reconstruction = loaded.info
             episode.add_seconds("reconstruction", loaded.seconds)
+        text = caption(number, args)
+        if self.tool.anchor == "default":  # the "no camera anchor" ablation
+            anchor, highlight = default_anchor(loaded.scene), None
+            text = text.replace(f"camera {args.camera}", "default camera")
+        else:
+            anchor, highlight = loaded.scene.camera(args.camera), args.camera
         started = time.perf_counter()
-        result = render_view(
+        result = render_view_from(
             loaded.scene,
-            args.camera,
+            anchor,
             args.mode,
             args.azimuth,
             args.elevation,
             self.render_size,
             view=self.view_options,
             options=self.render_options,
+            anchor_number=highlight,
         )
         rendered = time.perf_counter()
         image = ImagePart(encode_image(result.image, "jpeg"))
@@ -235,7 +251,7 @@ class Think3DAgent:
         episode.add_seconds("encode", encoded - rendered)
         return ObservationStep(
             call=call,
-            text=caption(number, args),
+            text=text,
             args=args,
             image=image,
             render_number=number,

@@ -10,23 +10,78 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Literal
 
+from think3d.errors import InvalidInputError
 from think3d.geometry import AZIMUTH_RANGE, ELEVATION_RANGE, ViewMode
 
-__all__ = ["RENDER_VIEW", "RenderArgs", "ToolError", "ToolSpec", "caption", "validate_arguments"]
+__all__ = [
+    "ABLATIONS",
+    "RENDER_VIEW",
+    "Ablation",
+    "RenderArgs",
+    "ToolError",
+    "ToolSpec",
+    "caption",
+    "validate_arguments",
+]
+
+
+Ablation = Literal["no-anchor", "no-camera-choice", "no-ego"]
+ABLATIONS: tuple[Ablation, ...] = ("no-anchor", "no-camera-choice", "no-ego")
 
 
 @dataclass(frozen=True)
 class ToolSpec:
-    """A tool as the model sees it."""
+    """A tool as the model sees it.
+
+    The ablations of the paper's Table 3 are variants of the one tool: ``camera_choice=False``
+    drops the ``camera`` argument (camera 1 is used), ``modes=("global",)`` drops ego views,
+    and ``anchor="default"`` renders from a default global camera instead of an input camera.
+    """
 
     name: str
     description: str
+    modes: tuple[str, ...] = ("global", "ego")
+    camera_choice: bool = True
+    anchor: Literal["camera", "default"] = "camera"
+
+    def ablated(self, ablation: Ablation | None) -> ToolSpec:
+        """This tool under one of the paper's ablations (``None``: unchanged)."""
+        if ablation is None:
+            return self
+        if ablation == "no-ego":
+            return replace(self, modes=("global",), description=_description(False, True))
+        if ablation == "no-camera-choice":
+            return replace(
+                self, camera_choice=False, description=_description("ego" in self.modes, False)
+            )
+        if ablation == "no-anchor":
+            return replace(
+                self,
+                camera_choice=False,
+                modes=("global",),
+                anchor="default",
+                description=_description(False, False),
+            )
+        raise InvalidInputError(f"ablation: {ablation!r}; use one of {', '.join(ABLATIONS)}")
 
     def parameters(self, num_cameras: int) -> dict[str, Any]:
         """The JSON Schema of the arguments for a scene with ``num_cameras`` cameras."""
+        schema = self._full_parameters(num_cameras)
+        if not self.camera_choice:
+            del schema["properties"]["camera"]
+            schema["required"].remove("camera")
+        schema["properties"]["mode"]["enum"] = list(self.modes)
+        return schema
+
+    @property
+    def arguments(self) -> tuple[str, ...]:
+        names = ("camera", "mode", "azimuth", "elevation")
+        return names if self.camera_choice else names[1:]
+
+    def _full_parameters(self, num_cameras: int) -> dict[str, Any]:
         return {
             "type": "object",
             "properties": {
@@ -75,19 +130,31 @@ class ToolSpec:
         }
 
 
-RENDER_VIEW = ToolSpec(
-    name="render_view",
-    description=(
+def _description(ego: bool, camera_choice: bool) -> str:
+    anchor = (
+        "Pick an anchor camera, a mode and two angles. "
+        if camera_choice
+        else "Views are anchored at camera 1; pick a mode and two angles. "
+        if ego
+        else "Pick two angles. "
+    )
+    text = (
         "Render a new view of the 3D reconstruction of the input images (a colored point "
-        "cloud; input cameras are drawn as numbered frustums in global views). Pick an anchor "
-        "camera, a mode and two angles. mode 'global' rotates the whole scene about its center "
-        "and renders it with the anchor camera: azimuth > 0 shows the scene from further to "
-        "that camera's right, azimuth < 0 from its left, elevation > 0 from above, elevation 90 "
-        "is a top-down view. mode 'ego' keeps the anchor camera's position and turns it with a "
-        "wide field of view: azimuth > 0 turns right, elevation > 0 looks up. azimuth 0 and "
-        "elevation 0 reproduce the anchor camera's own view."
-    ),
-)
+        "cloud; input cameras are drawn as numbered frustums in global views). "
+        + anchor
+        + "mode 'global' rotates the whole scene about its center and renders it with the "
+        "anchor camera: azimuth > 0 shows the scene from further to that camera's right, "
+        "azimuth < 0 from its left, elevation > 0 from above, elevation 90 is a top-down view."
+    )
+    if ego:
+        text += (
+            " mode 'ego' keeps the anchor camera's position and turns it with a wide field "
+            "of view: azimuth > 0 turns right, elevation > 0 looks up."
+        )
+    return text + " azimuth 0 and elevation 0 reproduce the anchor camera's own view."
+
+
+RENDER_VIEW = ToolSpec(name="render_view", description=_description(True, True))
 
 
 @dataclass(frozen=True)
@@ -124,7 +191,7 @@ def caption(render_number: int, args: RenderArgs) -> str:
 
 
 def validate_arguments(
-    raw: object, num_cameras: int, name: str = RENDER_VIEW.name
+    raw: object, num_cameras: int, name: str = "render_view", spec: ToolSpec | None = None
 ) -> RenderArgs | ToolError:
     """Check and coerce a tool call's arguments (a JSON string or an object).
 
@@ -132,9 +199,12 @@ def validate_arguments(
     (``2.0``), mode case and whitespace. Everything else that does not fit the schema is a
     :class:`ToolError` naming the argument and what is allowed.
     """
+    spec = spec or RENDER_VIEW
+    modes = " or ".join(f"'{m}'" for m in spec.modes)
+    camera_text = f"camera (integer 1-{num_cameras}), " if spec.camera_choice else ""
     allowed = (
-        f"call render_view with camera (integer 1-{num_cameras}), mode ('global' or "
-        f"'ego'), azimuth (-180 to 180) and elevation (-90 to 90)"
+        f"call render_view with {camera_text}mode ({modes}), azimuth (-180 to 180) and "
+        "elevation (-90 to 90)"
     )
     if not name:  # text protocol: the <tool_call> body itself was not a JSON call
         detail = 'it has no "name"'
@@ -160,13 +230,13 @@ def validate_arguments(
             )
     if not isinstance(arguments, dict):
         return ToolError(f"Error: the arguments must be a JSON object; {allowed}.")
-    missing = [key for key in ("camera", "mode", "azimuth", "elevation") if key not in arguments]
+    missing = [key for key in spec.arguments if key not in arguments]
     if missing:
         return ToolError(f"Error: missing argument(s) {', '.join(missing)}; {allowed}.")
-    extra = sorted(set(arguments) - {"camera", "mode", "azimuth", "elevation"})
+    extra = sorted(set(arguments) - set(spec.arguments))
     if extra:
         return ToolError(f"Error: unknown argument(s) {', '.join(extra)}; {allowed}.")
-    camera = _number(arguments["camera"])
+    camera = _number(arguments["camera"]) if spec.camera_choice else 1.0
     if camera is None or camera != int(camera):
         return ToolError(
             f"Error: camera must be an integer from 1 to {num_cameras}, got "
@@ -179,8 +249,8 @@ def validate_arguments(
         )
     mode = arguments["mode"]
     mode = mode.strip().lower() if isinstance(mode, str) else mode
-    if mode not in ("global", "ego"):
-        return ToolError(f"Error: mode must be 'global' or 'ego', got {arguments['mode']!r}.")
+    if mode not in spec.modes:
+        return ToolError(f"Error: mode must be {modes}, got {arguments['mode']!r}.")
     angles = {}
     for key, (low, high) in (("azimuth", AZIMUTH_RANGE), ("elevation", ELEVATION_RANGE)):
         value = _number(arguments[key])

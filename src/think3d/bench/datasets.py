@@ -1,0 +1,339 @@
+"""Benchmark loaders: MindCube, BLINK Multi-view Reasoning, VSI-Bench (tiny).
+
+Each loader reads the upstream files as published (JSONL, parquet, zip + mp4) from a local
+folder: ``--data-dir``, else ``$THINK3D_DATA_DIR/<benchmark>``; when neither exists it fetches
+the Hugging Face dataset repo through ``huggingface_hub`` (its cache; ``HF_HUB_OFFLINE``
+respected), and otherwise fails with what to download where.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from think3d.bench.samples import Sample, seeded_subset
+from think3d.errors import InvalidInputError, MissingDataError, MissingDependencyError
+
+__all__ = [
+    "BENCHMARKS",
+    "HUB_REPOS",
+    "VSI_TASKS",
+    "dataset_root",
+    "load_benchmark",
+    "mindcube_setting",
+    "parse_inline_options",
+]
+
+BENCHMARKS = ("mindcube", "blink", "vsibench")
+HUB_REPOS = {
+    "mindcube": "MLL-Lab/MindCube",
+    "blink": "BLINK-Benchmark/BLINK",
+    "vsibench": "nyu-visionx/VSI-Bench",
+}
+_HUB_PATTERNS = {
+    "mindcube": ["data.zip", "*.jsonl"],
+    "blink": ["Multi-view_Reasoning/*"],
+    "vsibench": ["*.parquet", "*.jsonl", "*.json"],
+}
+VSI_TASKS = {  # question_type → report category
+    "route_planning": "Route Plan",
+    "object_rel_direction_easy": "Rel. Dir. (easy)",
+    "object_rel_direction_medium": "Rel. Dir. (medium)",
+    "object_rel_direction_hard": "Rel. Dir. (hard)",
+    "object_rel_distance": "Rel. Dist.",
+    "obj_appearance_order": "App. Order",
+}
+VSI_FRAMES = 7
+PAPER_PER_SETTING = 40
+VSI_PER_TASK = 50
+SUBSET_SEED = 0
+
+
+def mindcube_setting(item_id: str) -> str | None:
+    """``among``, ``around`` (also ``aroundnew``) or ``rotation`` from an id; else ``None``."""
+    prefix = item_id.split("_", 1)[0].lower()
+    if prefix == "aroundnew":
+        return "around"
+    return prefix if prefix in ("among", "around", "rotation") else None
+
+
+_OPTION = re.compile(r"(?:(?<=\s)|^)\(?([A-H])[.)]\s+")
+
+
+def parse_inline_options(question: str) -> dict[str, str]:
+    """Options written in the question (``A. left B. right`` or ``(A) left``), in order."""
+    matches = list(_OPTION.finditer(question))
+    letters = [m.group(1) for m in matches]
+    expected = [chr(ord("A") + k) for k in range(len(letters))]
+    if not matches or letters != expected:
+        return {}
+    options = {}
+    for index, match in enumerate(matches):
+        end = matches[index + 1].start() if index + 1 < len(matches) else len(question)
+        options[match.group(1)] = question[match.end() : end].strip().rstrip(",;")
+    return options
+
+
+def dataset_root(benchmark: str, data_dir: str | os.PathLike[str] | None = None) -> Path:
+    """The folder holding a benchmark's upstream files (see the module docstring)."""
+    if benchmark not in BENCHMARKS:
+        raise InvalidInputError(
+            f"benchmark: {benchmark!r} is unknown; use one of {', '.join(BENCHMARKS)}"
+        )
+    if data_dir is not None:
+        root = Path(data_dir)
+        if not root.is_dir():
+            raise MissingDataError(f"--data-dir {root} does not exist")
+        return root
+    if os.environ.get("THINK3D_DATA_DIR"):
+        root = Path(os.environ["THINK3D_DATA_DIR"]) / benchmark
+        if root.is_dir():
+            return root
+    repo = HUB_REPOS[benchmark]
+    try:
+        from huggingface_hub import snapshot_download
+
+        return Path(
+            snapshot_download(
+                repo_id=repo, repo_type="dataset", allow_patterns=_HUB_PATTERNS[benchmark]
+            )
+        )
+    except ImportError as exc:
+        raise MissingDependencyError("pip install 'think3d[recon]' (huggingface_hub)") from exc
+    except Exception as exc:  # offline, no network: one actionable message
+        raise MissingDataError(
+            f"{benchmark}: the data is not available ({type(exc).__name__}); download the "
+            f"dataset https://huggingface.co/datasets/{repo} into a folder and pass "
+            f"--data-dir FOLDER, or set THINK3D_DATA_DIR (with a {benchmark}/ subfolder)"
+        ) from None
+
+
+def load_benchmark(
+    benchmark: str,
+    subset: str = "tiny",
+    data_dir: str | os.PathLike[str] | None = None,
+    work_dir: str | os.PathLike[str] | None = None,
+) -> list[Sample]:
+    """All samples of a benchmark subset.
+
+    Subsets: MindCube ``tiny`` (all 1,050 counted questions) and ``paper`` (40 per setting);
+    BLINK ``val`` (133; the test answers are hidden); VSI-Bench ``tiny`` (50 per task). The
+    seeded subsets are chosen by :func:`~think3d.bench.samples.seeded_subset` (seed 0).
+    ``work_dir`` receives extracted images and videos (default: next to the cache).
+    """
+    root = dataset_root(benchmark, data_dir)
+    work = Path(work_dir) if work_dir else _default_work_dir(benchmark)
+    if benchmark == "mindcube":
+        samples = _mindcube(root, work)
+        if subset == "paper":
+            return seeded_subset(
+                samples, PAPER_PER_SETTING, SUBSET_SEED, ["among", "around", "rotation"]
+            )
+        _expect_subset(subset, ("tiny", "paper"))
+        return samples
+    if benchmark == "blink":
+        _expect_subset(subset, ("val", "tiny"))
+        return _blink(root, work)
+    _expect_subset(subset, ("tiny", "all"))
+    samples = _vsibench(root, work)
+    return (
+        samples
+        if subset == "all"
+        else seeded_subset(samples, VSI_PER_TASK, SUBSET_SEED, sorted(set(VSI_TASKS.values())))
+    )
+
+
+def _expect_subset(subset: str, allowed: tuple[str, ...]) -> None:
+    if subset not in allowed:
+        raise InvalidInputError(f"subset: {subset!r}; use one of {', '.join(allowed)}")
+
+
+def _default_work_dir(benchmark: str) -> Path:
+    from think3d.recon.cache import default_cache_dir
+
+    return default_cache_dir() / "benchmarks" / benchmark
+
+
+def _find(root: Path, name: str) -> Path:
+    for candidate in [root / name, *sorted(root.rglob(name))]:
+        if candidate.is_file():
+            return candidate
+    raise MissingDataError(f"{root}: {name} not found; is this the right --data-dir?")
+
+
+def _mindcube(root: Path, work: Path) -> list[Sample]:
+    archive = root / "data.zip"
+    if not any(root.rglob("MindCube_tinybench.jsonl")) and archive.is_file():
+        with zipfile.ZipFile(archive) as bundle:
+            bundle.extractall(work)
+        root = work
+    table = _find(root, "MindCube_tinybench.jsonl")
+    bases = [root, root / "data", table.parent, table.parent.parent]
+    samples = []
+    for line in table.read_text(encoding="utf-8").splitlines():
+        if not line.strip():
+            continue
+        item = json.loads(line)
+        setting = mindcube_setting(item["id"])
+        if setting is None:
+            continue
+        images = tuple(str(_resolve(bases, path)) for path in item["images"])
+        samples.append(
+            Sample(
+                id=item["id"],
+                images=images,
+                question=item["question"],
+                options=parse_inline_options(item["question"]),
+                answer=str(item["gt_answer"]).strip().strip("().").upper(),
+                category=setting,
+                source={"benchmark": "mindcube"},
+            )
+        )
+    return samples
+
+
+def _resolve(bases: list[Path], relative: str) -> Path:
+    for base in bases:
+        if (base / relative).is_file():
+            return base / relative
+    raise MissingDataError(f"MindCube image {relative} not found under {bases[0]}")
+
+
+def _blink(root: Path, work: Path) -> list[Sample]:
+    table = _read_table(
+        sorted((root / "Multi-view_Reasoning").glob("val*.parquet"))
+        or sorted(root.rglob("val*.parquet")),
+        root,
+    )
+    images_dir = work / "images"
+    images_dir.mkdir(parents=True, exist_ok=True)
+    samples = []
+    for row in table:
+        paths = []
+        for key in ("image_1", "image_2", "image_3", "image_4"):
+            image = row.get(key)
+            if not image:
+                continue
+            path = images_dir / f"{row['idx']}_{key}.png"
+            if not path.is_file():
+                _save_image_bytes(image, path)
+            paths.append(str(path))
+        choices = list(row.get("choices") or [])
+        options = {chr(ord("A") + k): str(c) for k, c in enumerate(choices)}
+        samples.append(
+            Sample(
+                id=row["idx"],
+                images=tuple(paths),
+                question=row["prompt"],
+                options=options,
+                answer=str(row["answer"]).strip("() ").upper(),
+                category="Multi-view",
+                source={"benchmark": "blink"},
+            )
+        )
+    return samples
+
+
+def _save_image_bytes(image: Any, path: Path) -> None:
+    from PIL import Image
+
+    data = image["bytes"] if isinstance(image, dict) else image
+    with Image.open(io.BytesIO(data)) as decoded:
+        decoded.convert("RGB").save(path)
+
+
+def _read_table(paths: list[Path], root: Path) -> list[dict[str, Any]]:
+    if not paths:
+        raise MissingDataError(f"{root}: no parquet table found; is this the right --data-dir?")
+    try:
+        import pyarrow.parquet as pq
+    except ImportError as exc:
+        raise MissingDependencyError(
+            "reading benchmarks needs pyarrow: pip install 'think3d[bench]'"
+        ) from exc
+    rows: list[dict[str, Any]] = []
+    for path in paths:
+        rows += pq.read_table(path).to_pylist()
+    return rows
+
+
+def _vsibench(root: Path, work: Path) -> list[Sample]:
+    tables = sorted(root.glob("*.parquet")) or sorted(root.rglob("test*.parquet"))
+    if tables:
+        rows = _read_table(tables, root)
+    else:
+        rows = [
+            json.loads(line)
+            for line in _find(root, "test.jsonl").read_text().splitlines()
+            if line.strip()
+        ]
+    samples = []
+    for row in rows:
+        category = VSI_TASKS.get(row["question_type"])
+        if category is None:
+            continue  # numeric and other tasks are not in the paper's tiny subset
+        options = {}
+        for text in row.get("options") or []:
+            letter, _, rest = str(text).partition(".")
+            options[letter.strip()] = rest.strip()
+        video = _vsi_video(root, work, row["dataset"], row["scene_name"])
+        question = row["question"] + "\n" + "\n".join(f"{k}. {v}" for k, v in options.items())
+        samples.append(
+            Sample(
+                id=str(row["id"]),
+                images=(),
+                question=question,
+                options=options,
+                answer=str(row["ground_truth"]).strip().upper(),
+                category=category,
+                source={
+                    "benchmark": "vsibench",
+                    "question_type": row["question_type"],
+                    "scene": row["scene_name"],
+                    "dataset": row["dataset"],
+                    "video": str(video),
+                },
+                frames=_frame_sampler(video),
+            )
+        )
+    return samples
+
+
+def _frame_sampler(video: Path):
+    def frames() -> list[Any]:
+        from think3d.recon.preprocess import sample_video_frames
+
+        return sample_video_frames(video, VSI_FRAMES)
+
+    return frames
+
+
+def _vsi_video(root: Path, work: Path, dataset: str, scene: str) -> Path:
+    """The scene's mp4, from ``root/<dataset>/<scene>.mp4`` or extracted from ``<dataset>.zip``."""
+    direct = root / dataset / f"{scene}.mp4"
+    if direct.is_file():
+        return direct
+    target = work / dataset / f"{scene}.mp4"
+    if target.is_file():
+        return target
+    archive = root / f"{dataset}.zip"
+    if not archive.is_file():
+        raise MissingDataError(f"VSI-Bench video {dataset}/{scene}.mp4 not found in {root}")
+    with zipfile.ZipFile(archive) as bundle:
+        member = next(
+            (n for n in bundle.namelist() if n.endswith(f"/{scene}.mp4") or n == f"{scene}.mp4"),
+            None,
+        )
+        if member is None:
+            raise MissingDataError(f"{archive} has no {scene}.mp4")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        temporary = target.with_suffix(".part")
+        with bundle.open(member) as source, temporary.open("wb") as sink:
+            sink.write(source.read())
+        temporary.replace(target)
+    return target

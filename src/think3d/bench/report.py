@@ -1,0 +1,264 @@
+"""Reports rebuilt from results JSONL alone: paper-layout tables, efficiency, tool use, heatmaps.
+
+Accuracy is per run, then mean ± sample standard deviation over runs; failures and unparsed
+answers count as wrong; ``n`` is the number of samples per cell. VSI-Bench's "Rel. Dir." is the
+mean of its easy/medium/hard levels and "Avg" the mean of the four tasks.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import statistics
+from collections import Counter, defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from think3d._io import atomic_write_bytes
+from think3d.bench.runner import read_results
+from think3d.bench.scoring import BLINK_CHANCE_ALWAYS_B, mean_std
+from think3d.errors import InvalidInputError, MissingDependencyError
+
+__all__ = ["COLUMNS", "ReportTable", "build_table", "tool_use", "write_report"]
+
+COLUMNS = {
+    "mindcube": ["Among", "Rotation", "Around", "Overall"],
+    "vsibench": ["Route Plan", "Rel. Dir.", "Rel. Dist.", "App. Order", "Avg"],
+    "blink": ["Multi-view"],
+}
+_MINDCUBE = {"among": "Among", "rotation": "Rotation", "around": "Around"}
+_REL_DIR = ("Rel. Dir. (easy)", "Rel. Dir. (medium)", "Rel. Dir. (hard)")
+
+
+@dataclass(frozen=True)
+class ReportTable:
+    """One benchmark's table: a row per run folder, a (mean, std, n) per column."""
+
+    benchmark: str
+    columns: list[str]
+    rows: dict[str, dict[str, tuple[float, float, int]]]
+    chance: dict[str, float]
+
+    def markdown(self, baseline: str | None = None) -> str:
+        header = "| run | " + " | ".join(self.columns) + " |"
+        lines = [header, "|" + "---|" * (len(self.columns) + 1)]
+        for name, cells in self.rows.items():
+            values = []
+            for column in self.columns:
+                mean, std, n = cells.get(column, (float("nan"), 0.0, 0))
+                text = f"{mean:.1f} ± {std:.1f} (n={n})"
+                if baseline and baseline in self.rows and name != baseline:
+                    base = self.rows[baseline].get(column)
+                    if base is not None:
+                        text += f" ({mean - base[0]:+.1f})"
+                values.append(text)
+            lines.append(f"| {name} | " + " | ".join(values) + " |")
+        if self.chance:
+            lines.append(
+                "| chance | "
+                + " | ".join(
+                    f"{self.chance[c]:.1f}" if c in self.chance else "" for c in self.columns
+                )
+                + " |"
+            )
+        return "\n".join(lines)
+
+    def csv(self) -> str:
+        buffer = io.StringIO()
+        writer = csv.writer(buffer)
+        writer.writerow(["run", "column", "mean", "std", "n"])
+        for name, cells in self.rows.items():
+            for column in self.columns:
+                mean, std, n = cells.get(column, (float("nan"), 0.0, 0))
+                writer.writerow([name, column, f"{mean:.4f}", f"{std:.4f}", n])
+        return buffer.getvalue()
+
+
+def _per_run_accuracy(rows: list[dict[str, Any]], benchmark: str) -> dict[int, dict[str, float]]:
+    by_run: dict[int, dict[str, list[bool]]] = defaultdict(lambda: defaultdict(list))
+    for row in rows:
+        category = _MINDCUBE.get(row["category"], row["category"])
+        by_run[int(row["run"])][category].append(bool(row["correct"]))
+    result: dict[int, dict[str, float]] = {}
+    for run, categories in by_run.items():
+        accuracy = {c: 100.0 * sum(v) / len(v) for c, v in categories.items()}
+        if benchmark == "mindcube":
+            every = [x for v in categories.values() for x in v]
+            accuracy["Overall"] = 100.0 * sum(every) / len(every)
+        if benchmark == "vsibench":
+            levels = [accuracy[c] for c in _REL_DIR if c in accuracy]
+            if levels:
+                accuracy["Rel. Dir."] = statistics.fmean(levels)
+            tasks = [accuracy[c] for c in COLUMNS["vsibench"][:4] if c in accuracy]
+            if tasks:
+                accuracy["Avg"] = statistics.fmean(tasks)
+        result[run] = accuracy
+    return result
+
+
+def _counts(rows: list[dict[str, Any]], benchmark: str) -> dict[str, int]:
+    first_run = min(int(r["run"]) for r in rows)
+    counter = Counter(
+        _MINDCUBE.get(r["category"], r["category"]) for r in rows if int(r["run"]) == first_run
+    )
+    counts = dict(counter)
+    if benchmark == "mindcube":
+        counts["Overall"] = sum(counter.values())
+    if benchmark == "vsibench":
+        counts["Rel. Dir."] = sum(counter.get(c, 0) for c in _REL_DIR)
+        counts["Avg"] = sum(counts.get(c, 0) for c in COLUMNS["vsibench"][:4])
+    return counts
+
+
+def _chance(rows: list[dict[str, Any]], benchmark: str) -> dict[str, float]:
+    if benchmark == "blink":
+        return {"Multi-view": 100 * BLINK_CHANCE_ALWAYS_B}
+    first_run = min(int(r["run"]) for r in rows)
+    per: dict[str, list[float]] = defaultdict(list)
+    for row in rows:
+        if int(row["run"]) == first_run:
+            options = row.get("options") or {}
+            per[_MINDCUBE.get(row["category"], row["category"])].append(
+                100.0 / max(1, len(options) or 4)
+            )
+    chance = {c: statistics.fmean(v) for c, v in per.items()}
+    if benchmark == "mindcube" and chance:
+        chance["Overall"] = statistics.fmean(x for v in per.values() for x in v)
+    return chance
+
+
+def build_table(runs: dict[str, list[dict[str, Any]]], benchmark: str) -> ReportTable:
+    """A table for ``runs`` (name → result lines) of one benchmark."""
+    columns = COLUMNS[benchmark]
+    table_rows: dict[str, dict[str, tuple[float, float, int]]] = {}
+    chance: dict[str, float] = {}
+    for name, rows in runs.items():
+        rows = [r for r in rows if r.get("benchmark") == benchmark]
+        if not rows:
+            continue
+        per_run = _per_run_accuracy(rows, benchmark)
+        counts = _counts(rows, benchmark)
+        cells = {}
+        for column in columns:
+            values = [acc[column] for acc in per_run.values() if column in acc]
+            if values:
+                mean, std = mean_std(values)
+                cells[column] = (mean, std, counts.get(column, 0))
+        table_rows[name] = cells
+        chance = chance or _chance(rows, benchmark)
+    return ReportTable(benchmark, columns, table_rows, chance)
+
+
+def tool_use(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Renders per episode, the global/ego split, camera choices, tokens and latency."""
+    views = [v for r in rows for v in r.get("views") or []]
+    modes = Counter(v["mode"] for v in views)
+    seconds = defaultdict(list)
+    for row in rows:
+        for key, value in (row.get("seconds") or {}).items():
+            seconds[key].append(value)
+    tokens = [r["tokens"]["prompt"] + r["tokens"]["completion"] for r in rows if r.get("tokens")]
+    return {
+        "episodes": len(rows),
+        "renders_per_episode": statistics.fmean(r.get("renders", 0) for r in rows) if rows else 0.0,
+        "global_share": modes["global"] / len(views) if views else float("nan"),
+        "ego_share": modes["ego"] / len(views) if views else float("nan"),
+        "cameras": dict(sorted(Counter(v["camera"] for v in views).items())),
+        "tokens_per_sample": statistics.fmean(tokens) if tokens else 0.0,
+        "seconds_per_sample": {k: statistics.fmean(v) for k, v in sorted(seconds.items())},
+        "unparsed": sum(1 for r in rows if r.get("method") == "none"),
+        "failures": sum(1 for r in rows if r.get("status") in ("model_error", "error")),
+    }
+
+
+def write_heatmap(rows: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
+    """Azimuth x elevation histogram of the chosen views (PNG)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import numpy as np
+    except ImportError as exc:
+        raise MissingDependencyError(
+            "heatmaps need matplotlib: pip install 'think3d[bench]'"
+        ) from exc
+    views = [v for r in rows for v in r.get("views") or []]
+    azimuth = [v["azimuth"] for v in views]
+    elevation = [v["elevation"] for v in views]
+    counts, _, _ = np.histogram2d(
+        elevation, azimuth, bins=[np.linspace(-90, 90, 13), np.linspace(-180, 180, 25)]
+    )
+    figure, axis = plt.subplots(figsize=(7, 3.6), dpi=120)
+    shown = axis.imshow(
+        counts, origin="lower", extent=(-180, 180, -90, 90), aspect="auto", cmap="viridis"
+    )
+    axis.set_xlabel("azimuth (°)")
+    axis.set_ylabel("elevation (°)")
+    axis.set_title(f"{title} ({len(views)} views)")
+    figure.colorbar(shown, ax=axis, label="views")
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    plt.close(figure)
+    atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def write_report(
+    folders: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+    baseline: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    """Tables (Markdown + CSV), tool use and heatmaps for run folders; returns a summary."""
+    runs = {Path(folder).name: read_results(folder) for folder in folders}
+    empty = [name for name, rows in runs.items() if not rows]
+    if empty:
+        raise InvalidInputError(f"report: no results in {', '.join(empty)}")
+    base = Path(baseline).name if baseline else None
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    sections, summary = [], {"tables": {}, "tool_use": {}}
+    for benchmark in COLUMNS:
+        table = build_table(runs, benchmark)
+        if not table.rows:
+            continue
+        sections.append(f"## {benchmark}\n\n{table.markdown(base)}\n")
+        atomic_write_bytes(out / f"{benchmark}.csv", table.csv().encode())
+        summary["tables"][benchmark] = table.rows
+    sections.append("## Tool use and efficiency\n")
+    sections.append(
+        "| run | renders/episode | global | ego | tokens/sample | s/sample | "
+        "unparsed | failures |\n|---|---|---|---|---|---|---|---|"
+    )
+    for name, rows in runs.items():
+        use = tool_use(rows)
+        summary["tool_use"][name] = use
+        total = use["seconds_per_sample"].get("total", float("nan"))
+        sections.append(
+            f"| {name} | {use['renders_per_episode']:.2f} | "
+            f"{use['global_share']:.0%} | {use['ego_share']:.0%} | "
+            f"{use['tokens_per_sample']:.0f} | {total:.1f} | {use['unparsed']} | "
+            f"{use['failures']} |"
+        )
+        by_benchmark = defaultdict(list)
+        for row in rows:
+            by_benchmark[(row.get("benchmark"), row.get("category"))].append(row)
+        for (benchmark, category), group in sorted(by_benchmark.items(), key=str):
+            if any(r.get("views") for r in group):
+                write_heatmap(
+                    group,
+                    out / f"heatmap_{name}_{benchmark}_{_slug(category)}.png",
+                    f"{name} · {benchmark} · {category}",
+                )
+    atomic_write_bytes(
+        out / "report.md", ("# think3d report\n\n" + "\n".join(sections) + "\n").encode("utf-8")
+    )
+    return summary
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in str(text)).strip("_").lower()

@@ -1,0 +1,224 @@
+"""Resumable, concurrent evaluation: one JSONL line per (sample, run), appended atomically.
+
+Rerunning the same command skips every (sample, run) already recorded; a crash or Ctrl-C loses
+nothing finished (a torn last line is ignored and that job runs again). Episodes whose model
+backend failed are recorded (and count as wrong in reports) but are retried on the next run.
+Every episode's trajectory is saved under ``trajectories/``. Reports are rebuilt from the JSONL
+alone.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs
+from think3d.agent.episode import Episode
+from think3d.bench.samples import Sample
+from think3d.bench.scoring import score_answer
+from think3d.errors import Think3DError
+
+__all__ = ["EvalJob", "read_results", "run_eval"]
+
+logger = logging.getLogger(__name__)
+RESULTS = "results.jsonl"
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    sample: Sample
+    run: int
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return self.sample.id, self.run
+
+
+def read_results(folder: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """Every well-formed line of ``folder/results.jsonl``; the latest line per (id, run) wins."""
+    path = Path(folder) / RESULTS
+    if not path.is_file():
+        return []
+    latest: dict[tuple[str, int], dict[str, Any]] = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            row = json.loads(line)
+            latest[(row["id"], int(row["run"]))] = row
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            continue  # a line torn by a crash: its job runs again
+    return list(latest.values())
+
+
+class _Appender:
+    """Appends JSON lines under a lock, flushed and fsynced one by one."""
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._path = path
+        self._lock = threading.Lock()
+        # A torn last line from an earlier crash would swallow the next record: end it.
+        if path.is_file() and path.stat().st_size and not path.read_bytes().endswith(b"\n"):
+            with path.open("ab") as handle:
+                handle.write(b"\n")
+
+    def append(self, row: dict[str, Any]) -> None:
+        data = (json.dumps(row, ensure_ascii=False) + "\n").encode("utf-8")
+        with self._lock, self._path.open("ab") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+
+
+def run_eval(
+    samples: Sequence[Sample],
+    agent: Think3DAgent,
+    out: str | os.PathLike[str],
+    *,
+    runs: int = 1,
+    concurrency: int = 8,
+    scene_for: Callable[[Sample, list[Any]], SceneSource],
+    settings: dict[str, Any] | None = None,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Evaluate ``agent`` on every (sample, run) not yet in ``out/results.jsonl``.
+
+    Args:
+        samples: the benchmark items.
+        agent: the loop (its model, policy, budget, tool variant).
+        out: the run folder.
+        runs: repetitions per sample (different sampling when the temperature is > 0).
+        concurrency: episodes in flight at once (bounded).
+        scene_for: the scene of a sample, given its loaded input images (lazy
+            reconstruction through the cache, or a precomputed scene).
+        settings: recorded in ``out/config.json`` (model, policy, ...).
+        on_result: called with each new result line (progress bars).
+
+    Returns:
+        The lines written in this call.
+    """
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    if settings is not None:
+        (folder / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
+    done = {
+        (r["id"], int(r["run"])) for r in read_results(folder) if r.get("status") != "model_error"
+    }
+    jobs = [EvalJob(s, r) for r in range(runs) for s in samples if (s.id, r) not in done]
+    appender = _Appender(folder / RESULTS)
+    written: list[dict[str, Any]] = []
+
+    def work(job: EvalJob) -> dict[str, Any]:
+        row = _run_job(job, agent, folder, scene_for)
+        appender.append(row)
+        return row
+
+    with ThreadPoolExecutor(max_workers=max(1, concurrency)) as pool:
+        pending: set[Future[dict[str, Any]]] = set()
+        queue: Iterator[EvalJob] = iter(jobs)
+        try:
+            for job in queue:
+                pending.add(pool.submit(work, job))
+                if len(pending) >= concurrency:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in finished:
+                        written.append(_report(future, on_result))
+            for future in list(pending):
+                written.append(_report(future, on_result))
+        except BaseException:
+            for future in pending:  # let the running episodes finish and be written
+                future.cancel()
+            raise
+    return written
+
+
+def _report(
+    future: Future[dict[str, Any]], on_result: Callable[[dict[str, Any]], None] | None
+) -> dict[str, Any]:
+    row = future.result()
+    if on_result is not None:
+        on_result(row)
+    return row
+
+
+def _run_job(
+    job: EvalJob,
+    agent: Think3DAgent,
+    folder: Path,
+    scene_for: Callable[[Sample, list[Any]], SceneSource],
+) -> dict[str, Any]:
+    sample = job.sample
+    started = time.perf_counter()
+    base = {
+        "id": sample.id,
+        "run": job.run,
+        "benchmark": sample.benchmark,
+        "category": sample.category,
+        "answer": sample.answer,
+        "options": sample.options,
+        "policy": agent.policy.name,
+        "model": agent.model.model_id,
+    }
+    try:
+        images = sample.load_images()
+        task = Task(
+            question=sample.question,
+            images=encode_inputs(images, max_side=1024),
+            options=sample.options,
+            id=sample.id,
+        )
+        episode = agent.run(task, scene_for(sample, images))
+    except Think3DError as exc:  # data or reconstruction problems: recorded, counted wrong
+        logger.warning("%s run %d failed: %s", sample.id, job.run, exc)
+        return {
+            **base,
+            "status": "error",
+            "error": str(exc),
+            "output": "",
+            "prediction": None,
+            "method": "none",
+            "correct": False,
+            "seconds": {"total": time.perf_counter() - started},
+        }
+    trajectory = folder / "trajectories" / f"{_safe(sample.id)}__run{job.run}"
+    episode.save(trajectory)
+    return {
+        **base,
+        **_episode_fields(episode, sample),
+        "trajectory": str(trajectory.relative_to(folder)),
+    }
+
+
+def _episode_fields(episode: Episode, sample: Sample) -> dict[str, Any]:
+    scored = score_answer(
+        episode.final_text, sample.answer, sample.benchmark, sample.options or episode.task.letters
+    )
+    views = [r.args.to_json() for r in episode.renders if r.args is not None]
+    return {
+        "status": episode.status,
+        "error": episode.error,
+        "output": episode.final_text,
+        "prediction": scored.prediction,
+        "method": scored.method,
+        "correct": scored.correct and episode.status != "model_error",
+        "views": views,
+        "renders": len(views),
+        "invalid_calls": sum(1 for s in episode.steps if getattr(s, "error", None) not in (None,)),
+        "tokens": {
+            "prompt": episode.usage.prompt_tokens,
+            "completion": episode.usage.completion_tokens,
+        },
+        "seconds": episode.seconds,
+        "reconstruction": episode.reconstruction,
+    }
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)

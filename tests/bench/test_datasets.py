@@ -1,0 +1,133 @@
+"""Loaders on small folders written in the upstream formats; seeded subsets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from think3d.bench import load_benchmark, parse_inline_options, seeded_subset
+from think3d.bench.datasets import mindcube_setting
+from think3d.errors import MissingDataError
+
+from .fixtures import blink_folder, mindcube_folder, vsibench_folder
+
+
+def test_mindcube_settings_options_and_answers(tmp_path: Path):
+    samples = load_benchmark(
+        "mindcube", "tiny", mindcube_folder(tmp_path / "mc"), work_dir=tmp_path / "work"
+    )
+    assert {s.category for s in samples} == {"among", "around", "rotation"}
+    assert sum(s.category == "around" for s in samples) == 42  # around + aroundnew
+    assert not any(s.id.startswith("other") for s in samples)
+    first = samples[0]
+    assert first.options == {"A": "left", "B": "right", "C": "behind", "D": "in front"}
+    assert first.answer in "ABCD" and len(first.images) == 2
+    assert all(Path(p).is_file() for p in first.images)
+    assert len(first.load_images()) == 2
+
+
+def test_mindcube_from_the_zip(tmp_path: Path):
+    samples = load_benchmark(
+        "mindcube", "tiny", mindcube_folder(tmp_path / "z", zipped=True), work_dir=tmp_path / "work"
+    )
+    assert len(samples) == 3 * 42 and Path(samples[5].images[1]).is_file()
+
+
+def test_paper_subset_is_40_per_setting_and_reproducible(tmp_path: Path):
+    folder = mindcube_folder(tmp_path / "mc")
+    first = load_benchmark("mindcube", "paper", folder, work_dir=tmp_path / "w")
+    again = load_benchmark("mindcube", "paper", folder, work_dir=tmp_path / "w")
+    assert [s.id for s in first] == [s.id for s in again]
+    assert len(first) == 120
+    assert {c: sum(s.category == c for s in first) for c in ("among", "around", "rotation")} == {
+        "among": 40,
+        "around": 40,
+        "rotation": 40,
+    }
+
+
+def test_seeded_subset_depends_on_seed_not_order(tmp_path: Path):
+    samples = load_benchmark(
+        "mindcube", "tiny", mindcube_folder(tmp_path / "mc"), work_dir=tmp_path / "w"
+    )
+    a = [s.id for s in seeded_subset(samples, 10, seed=1)]
+    b = [s.id for s in seeded_subset(list(reversed(samples)), 10, seed=1)]
+    c = [s.id for s in seeded_subset(samples, 10, seed=2)]
+    assert a == b and a != c
+
+
+def test_blink_parquet(tmp_path: Path):
+    samples = load_benchmark(
+        "blink", "val", blink_folder(tmp_path / "blink"), work_dir=tmp_path / "w"
+    )
+    assert [s.id for s in samples][:2] == [
+        "val_Multi-view_Reasoning_1",
+        "val_Multi-view_Reasoning_2",
+    ]
+    assert samples[0].answer == "B" and samples[2].answer == "A"
+    assert samples[0].options == {"A": "left", "B": "right"}
+    assert len(samples[0].images) == 2 and all(Path(p).is_file() for p in samples[0].images)
+    assert samples[0].load_images()[0].shape == (48, 64, 3)
+
+
+def test_vsibench_tasks_videos_and_frames(tmp_path: Path, shared_copy):
+    video = shared_copy("video/house.mp4")
+    samples = load_benchmark(
+        "vsibench", "all", vsibench_folder(tmp_path / "vsi", video), work_dir=tmp_path / "w"
+    )
+    categories = {s.category for s in samples}
+    assert categories == {
+        "Route Plan",
+        "Rel. Dir. (easy)",
+        "Rel. Dir. (medium)",
+        "Rel. Dir. (hard)",
+        "Rel. Dist.",
+        "App. Order",
+    }  # no counting
+    sample = samples[0]
+    assert sample.options["A"] == "left" and "A. left" in sample.question
+    frames = sample.load_images()
+    assert len(frames) == 7  # 7 frames, first and last included
+    assert Path(sample.source["video"]).is_file()
+
+
+def test_missing_data_offline_says_what_to_download(tmp_path: Path, monkeypatch):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path / "hub"))
+    monkeypatch.delenv("THINK3D_DATA_DIR", raising=False)
+    with pytest.raises(MissingDataError) as error:
+        load_benchmark("mindcube", "tiny")
+    assert "huggingface.co/datasets/MLL-Lab/MindCube" in str(error.value)
+    assert "--data-dir" in str(error.value)
+    with pytest.raises(MissingDataError, match="does not exist"):
+        load_benchmark("blink", "val", tmp_path / "absent")
+
+
+def test_data_dir_from_the_environment(tmp_path: Path, monkeypatch):
+    mindcube_folder(tmp_path / "data" / "mindcube")
+    monkeypatch.setenv("THINK3D_DATA_DIR", str(tmp_path / "data"))
+    assert len(load_benchmark("mindcube", "tiny", work_dir=tmp_path / "w")) == 126
+
+
+@pytest.mark.parametrize(
+    ("question", "options"),
+    [
+        ("Where? A. left B. right", {"A": "left", "B": "right"}),
+        ("Pick:\n(A) left\n(B) right", {"A": "left", "B": "right"}),
+        ("No options here.", {}),
+        (
+            "A. only one B. two C. three D. four",
+            {"A": "only one", "B": "two", "C": "three", "D": "four"},
+        ),
+    ],
+)
+def test_inline_options(question, options):
+    assert parse_inline_options(question) == options
+
+
+def test_mindcube_setting_names():
+    assert [
+        mindcube_setting(i)
+        for i in ("among_1", "around_2", "aroundnew_3", "rotation_4", "translation_5")
+    ] == ["among", "around", "around", "rotation", None]

@@ -1,0 +1,220 @@
+"""`think3d eval` end to end against the loopback model server: killed halfway, resumed with
+identical results; reports and heatmaps rebuilt from the JSONL alone."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from think3d.bench.report import build_table, tool_use, write_report
+from think3d.bench.runner import read_results
+
+from ..chat_server import ChatServer, reply
+from .fixtures import mindcube_folder
+
+
+def responder(body):
+    """Deterministic per question, whatever the order: one render, then a fixed letter."""
+    question = json.dumps(body["messages"][1]["content"])
+    group = int(re.search(r"group(\d+)", question).group(1))
+    if not any(m["role"] == "tool" for m in body["messages"]):
+        return reply(
+            "Let me look.",
+            [
+                {
+                    "arguments": {
+                        "camera": 1 + group % 2,
+                        "mode": "global",
+                        "azimuth": 15 * group % 180,
+                        "elevation": 30,
+                    }
+                }
+            ],
+        )
+    return reply(f"<answer>{'ABCD'[group % 4]}</answer>")
+
+
+@pytest.fixture
+def eval_env(tmp_path: Path, pinhole_pi3):
+    from safetensors.torch import save_file
+
+    weights = tmp_path / "pinhole.safetensors"
+    save_file({k: v.contiguous() for k, v in pinhole_pi3.state_dict().items()}, str(weights))
+    data = mindcube_folder(tmp_path / "mindcube", per_setting=4)
+    env = {**os.environ, "THINK3D_CACHE_DIR": str(tmp_path / "cache")}
+    return data, weights, env
+
+
+def eval_command(server, data, weights, out, limit=8):
+    return [
+        sys.executable,
+        "-m",
+        "think3d",
+        "eval",
+        "--benchmark",
+        "mindcube",
+        "--model",
+        f"openai:scripted@{server.base_url}",
+        "--out",
+        str(out),
+        "--data-dir",
+        str(data),
+        "--weights",
+        str(weights),
+        "--device",
+        "cpu",
+        "--concurrency",
+        "2",
+        "--limit",
+        str(limit),
+    ]
+
+
+def test_eval_killed_halfway_resumes_with_identical_results(eval_env, tmp_path: Path):
+    data, weights, env = eval_env
+    with ChatServer(responder=responder, delay=0.15) as server:
+        reference = subprocess.run(
+            eval_command(server, data, weights, tmp_path / "ref"),
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert reference.returncode == 0, reference.stderr
+        out = tmp_path / "resumed"
+        process = subprocess.Popen(
+            eval_command(server, data, weights, out),
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        results = out / "results.jsonl"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if results.is_file() and len(results.read_text().splitlines()) >= 3:
+                break
+            time.sleep(0.05)
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+        partial = len(read_results(out))
+        assert 3 <= partial < 8
+        resumed = subprocess.run(
+            eval_command(server, data, weights, out),
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert resumed.returncode == 0, resumed.stderr
+
+    def key(rows):
+        return sorted(
+            (r["id"], r["run"], r["prediction"], r["correct"], r["renders"]) for r in rows
+        )
+
+    final = read_results(out)
+    assert len(final) == 8
+    assert key(final) == key(read_results(tmp_path / "ref"))
+    # Nothing finished before the kill ran again: each (id, run) has exactly one line.
+    lines = [
+        json.loads(line)
+        for line in (out / "results.jsonl").read_text().splitlines()
+        if line.strip().startswith("{") and line.strip().endswith("}")
+    ]
+    assert len(lines) == 8 and len({(r["id"], r["run"]) for r in lines}) == 8
+    row = final[0]
+    assert (out / row["trajectory"] / "trajectory.json").is_file()
+    assert row["views"] and row["reconstruction"]["backend"] == "pi3"
+
+
+def synthetic_results(folder: Path, accuracy_by_run: dict[int, dict[str, int]]) -> Path:
+    """Ten MindCube answers per setting and run; ``accuracy_by_run[run][setting]`` correct."""
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for run, per_setting in accuracy_by_run.items():
+        for setting, correct in per_setting.items():
+            for k in range(10):
+                rows.append(
+                    {
+                        "id": f"{setting}_{k}",
+                        "run": run,
+                        "benchmark": "mindcube",
+                        "category": setting,
+                        "answer": "A",
+                        "options": {"A": "", "B": "", "C": "", "D": ""},
+                        "prediction": "A" if k < correct else "B",
+                        "method": "tag",
+                        "correct": k < correct,
+                        "status": "answered",
+                        "views": [
+                            {
+                                "camera": 1,
+                                "mode": "global" if k % 2 else "ego",
+                                "azimuth": 30.0 * k - 150,
+                                "elevation": 10.0 * k - 40,
+                            }
+                        ],
+                        "renders": 1,
+                        "tokens": {"prompt": 1000, "completion": 100},
+                        "seconds": {"model": 2.0, "render": 0.01, "total": 2.5},
+                    }
+                )
+    (folder / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return folder
+
+
+def test_report_tables_are_right_on_known_results(tmp_path: Path):
+    a = synthetic_results(
+        tmp_path / "A",
+        {0: {"among": 5, "around": 6, "rotation": 7}, 1: {"among": 7, "around": 6, "rotation": 9}},
+    )
+    b = synthetic_results(tmp_path / "B", {0: {"among": 8, "around": 8, "rotation": 8}})
+    runs = {"A": read_results(a), "B": read_results(b)}
+    table = build_table(runs, "mindcube")
+    assert table.columns == ["Among", "Rotation", "Around", "Overall"]
+    mean, std, n = table.rows["A"]["Among"]
+    assert (mean, n) == (60.0, 10) and std == pytest.approx(14.1421, abs=1e-3)
+    assert table.rows["A"]["Overall"][0] == pytest.approx(((18 / 30) + (22 / 30)) / 2 * 100)
+    assert table.rows["B"]["Rotation"] == (80.0, 0.0, 10)
+    markdown = table.markdown(baseline="A")
+    assert "80.0 ± 0.0 (n=10) (+0.0)" in markdown  # B's rotation vs A's mean of 70 and 90
+    assert "| chance | 25.0 | 25.0 | 25.0 | 25.0 |" in markdown
+    use = tool_use(runs["A"])
+    assert use["renders_per_episode"] == 1.0 and use["global_share"] == 0.5
+    assert use["tokens_per_sample"] == 1100
+
+
+def test_report_command_writes_tables_csv_and_heatmaps(tmp_path: Path):
+    from ..test_cli import think3d
+
+    a = synthetic_results(tmp_path / "A", {0: {"among": 5, "around": 6, "rotation": 7}})
+    b = synthetic_results(tmp_path / "B", {0: {"among": 9, "around": 9, "rotation": 9}})
+    result = think3d(
+        "report",
+        str(a),
+        str(b),
+        "--baseline",
+        str(a),
+        "--out",
+        str(tmp_path / "report"),
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert "| B | 90.0 ± 0.0 (n=10) (+40.0)" in report
+    assert (tmp_path / "report" / "mindcube.csv").read_text().startswith("run,column,mean")
+    heatmaps = sorted((tmp_path / "report").glob("heatmap_*.png"))
+    assert len(heatmaps) == 6  # 2 runs x 3 settings
+    with Image.open(heatmaps[0]) as image:
+        assert image.size[0] > 400 and image.mode in ("RGBA", "RGB")
+    summary = write_report([a], tmp_path / "again")
+    assert summary["tables"]["mindcube"]["A"]["Among"][0] == 50.0
