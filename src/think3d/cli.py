@@ -13,7 +13,14 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 from think3d.errors import Think3DError
@@ -397,6 +404,12 @@ def evaluate(
     device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
     api_key: Annotated[str | None, typer.Option(help="API key.")] = None,
     timeout: Annotated[float, typer.Option(help="Seconds per model request.")] = 120.0,
+    price_in: Annotated[
+        float, typer.Option(help="USD per 1M prompt tokens, for the cost estimate.")
+    ] = 0.0,
+    price_out: Annotated[
+        float, typer.Option(help="USD per 1M completion tokens, for the cost estimate.")
+    ] = 0.0,
 ) -> None:
     """Evaluate a model on a benchmark: concurrent, resumable, every trajectory saved."""
     from think3d.agent import Policy, SceneSource, Think3DAgent
@@ -439,11 +452,18 @@ def evaluate(
         task = progress.add_task(f"{benchmark} · {spec.model}", total=len(samples) * runs)
         tokens = {"n": 0}
 
+        cost = {"usd": 0.0}
+
         def on_result(row):
-            tokens["n"] += sum((row.get("tokens") or {}).values())
+            used = row.get("tokens") or {}
+            tokens["n"] += sum(used.values())
+            cost["usd"] += (
+                used.get("prompt", 0) * price_in + used.get("completion", 0) * price_out
+            ) / 1e6
+            spent = f" · ${cost['usd']:.2f}" if price_in or price_out else ""
             progress.advance(task)
             progress.update(
-                task, description=f"{benchmark} · {spec.model} · {tokens['n']:,} tokens"
+                task, description=f"{benchmark} · {spec.model} · {tokens['n']:,} tokens{spent}"
             )
 
         from think3d.bench.runner import read_results
@@ -590,6 +610,8 @@ def _progress() -> Progress:
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
         console=console,
         transient=True,
     )

@@ -319,3 +319,18 @@ def test_unknown_tool_name_is_reported(task, scene_source, protocol):
     with ChatServer([first, reply("<answer>A</answer>")]) as server:
         Think3DAgent(make_model(server), protocol=protocol).run(task, scene_source)
     assert "unknown tool 'move_camera'" in dump(server.requests[1])
+
+
+def test_no_anchor_ablation_renders_from_a_default_camera(task, scene_source):
+    from think3d.agent.tool import RENDER_VIEW
+
+    script = [
+        reply("", [{"arguments": {"mode": "global", "azimuth": 30, "elevation": 20}}]),
+        reply("<answer>A</answer>"),
+    ]
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server), tool=RENDER_VIEW.ablated("no-anchor")).run(
+            task, scene_source
+        )
+    assert "camera" not in server.requests[0]["tools"][0]["function"]["parameters"]["properties"]
+    assert episode.renders[0].text == "Render 1: default camera, global, azimuth 30°, elevation 20°"

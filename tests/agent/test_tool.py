@@ -91,3 +91,28 @@ def test_caption():
     assert caption(2, RenderArgs(3, "global", 45.0, 30.0)) == (
         "Render 2: camera 3, global, azimuth 45°, elevation 30°"
     )
+
+
+def test_ablations_are_variants_of_the_one_tool():
+    no_camera = RENDER_VIEW.ablated("no-camera-choice")
+    schema = no_camera.parameters(4)
+    assert "camera" not in schema["properties"] and "camera" not in schema["required"]
+    assert validate_arguments(
+        {"mode": "ego", "azimuth": 10, "elevation": 0}, 4, spec=no_camera
+    ) == RenderArgs(1, "ego", 10.0, 0.0)
+    assert isinstance(
+        validate_arguments(
+            {"camera": 2, "mode": "ego", "azimuth": 0, "elevation": 0}, 4, spec=no_camera
+        ),
+        ToolError,
+    )
+    no_ego = RENDER_VIEW.ablated("no-ego")
+    assert no_ego.parameters(4)["properties"]["mode"]["enum"] == ["global"]
+    refused = validate_arguments(
+        {"camera": 1, "mode": "ego", "azimuth": 0, "elevation": 0}, 4, spec=no_ego
+    )
+    assert isinstance(refused, ToolError) and "'global'" in refused.message
+    assert "ego" not in no_ego.description
+    no_anchor = RENDER_VIEW.ablated("no-anchor")
+    assert no_anchor.anchor == "default" and not no_anchor.camera_choice
+    assert RENDER_VIEW.ablated(None) is RENDER_VIEW

@@ -231,17 +231,20 @@ def write_report(
         summary["tables"][benchmark] = table.rows
     sections.append("## Tool use and efficiency\n")
     sections.append(
-        "| run | renders/episode | global | ego | tokens/sample | s/sample | "
-        "unparsed | failures |\n|---|---|---|---|---|---|---|---|"
+        "| run | renders/episode | global | ego | tokens/sample | model s | reconstruction s "
+        "| render s | total s | unparsed | failures |\n" + "|---" * 11 + "|"
     )
     for name, rows in runs.items():
         use = tool_use(rows)
         summary["tool_use"][name] = use
-        total = use["seconds_per_sample"].get("total", float("nan"))
+        per = use["seconds_per_sample"]
+        timing = " | ".join(
+            f"{per.get(key, 0.0):.2f}" for key in ("model", "reconstruction", "render", "total")
+        )
         sections.append(
             f"| {name} | {use['renders_per_episode']:.2f} | "
             f"{use['global_share']:.0%} | {use['ego_share']:.0%} | "
-            f"{use['tokens_per_sample']:.0f} | {total:.1f} | {use['unparsed']} | "
+            f"{use['tokens_per_sample']:.0f} | {timing} | {use['unparsed']} | "
             f"{use['failures']} |"
         )
         by_benchmark = defaultdict(list)
