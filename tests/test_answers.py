@@ -77,3 +77,18 @@ def test_letters_outside_the_options_are_ignored():
 
 def test_answer_blocks():
     assert answer_blocks("x <answer> 3.5 m </answer> y <Answer>B</Answer>") == ["3.5 m", "B"]
+
+
+@pytest.mark.parametrize(
+    ("text", "choice"),
+    [
+        ("**B**", "B"),
+        ("Another option is a rotation of the camera.", None),
+        ("The answer is **(C)**.", "C"),
+        ("Answer: (B) right", "B"),
+        ("B) right", "B"),
+    ],
+)
+def test_more_real_world_forms(text, choice):
+    options = {"A": "left", "B": "right", "C": "above", "D": "behind"}
+    assert parse_choice(text, options).choice == choice

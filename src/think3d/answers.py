@@ -31,10 +31,11 @@ ParseMethod = Literal[
 ]
 
 _BLOCK = re.compile(r"<answer>(.*?)</answer>", re.IGNORECASE | re.DOTALL)
+# Keywords in any case, the letter in capitals only: "another option is a rotation" must not
+# read as option A.
 _PHRASE = re.compile(
-    r"\b(?:answer|option|choice)\s*(?:is|would be|should be|:)?\s*[:\-]?\s*\**\s*"
-    r"\(?([A-Z])\)?(?![A-Za-z])",
-    re.IGNORECASE,
+    r"\b(?i:answer|option|choice)\s*(?i:is|would be|should be|:)?\s*[:\-]?\s*\**\s*"
+    r"\(?([A-Z])\)?(?![A-Za-z])"
 )
 
 
@@ -80,7 +81,7 @@ def parse_choice(
         choice = _letter_in(blocks[-1], letters, texts)
         if choice is not None:
             return ParsedChoice(choice, "tag" if len(blocks) == 1 else "tag_multiple")
-    stripped = text.strip().rstrip(".").strip()
+    stripped = text.strip().strip("*_ ").rstrip(".").strip("*_ ")
     bare = re.fullmatch(r"\(?([A-Za-z])\)?", stripped)
     if bare and bare.group(1).upper() in letters:
         return ParsedChoice(bare.group(1).upper(), "bare")

@@ -334,3 +334,20 @@ def test_no_anchor_ablation_renders_from_a_default_camera(task, scene_source):
         )
     assert "camera" not in server.requests[0]["tools"][0]["function"]["parameters"]["properties"]
     assert episode.renders[0].text == "Render 1: default camera, global, azimuth 30°, elevation 20°"
+
+
+def test_servers_that_send_object_arguments_and_no_ids(task, scene_source):
+    from ..chat_server import Entry
+
+    odd = reply("")
+    odd.body["choices"][0]["message"]["tool_calls"] = [
+        {"type": "function", "function": {"name": "render_view", "arguments": {
+            "camera": 2, "mode": "ego", "azimuth": 0, "elevation": 0}}}]
+    odd.body["choices"][0]["finish_reason"] = "tool_calls"
+    del odd.body["usage"]
+    with ChatServer([Entry("reply", body=odd.body), reply("<answer>A</answer>")]) as server:
+        episode = Think3DAgent(make_model(server)).run(task, scene_source)
+    assert len(episode.renders) == 1 and episode.answer.choice == "A"
+    sent = server.requests[1]["messages"][2]["tool_calls"][0]
+    assert sent["id"].startswith("call_") and json.loads(sent["function"]["arguments"])[
+        "camera"] == 2

@@ -9,8 +9,10 @@ only inside the injected client; it never reaches messages, trajectories or logs
 from __future__ import annotations
 
 import email.utils
+import json
 import logging
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -147,11 +149,11 @@ def _reply(response: Any, latency: float, attempts: int) -> ModelReply:
     message = choice.message
     calls = tuple(
         ToolCall(
-            id=call.id or f"call_{index}",
+            id=call.id or f"call_{uuid.uuid4().hex[:12]}",  # some servers send no id
             name=call.function.name or "",
-            arguments=call.function.arguments or "",
+            arguments=_arguments_text(call.function.arguments),
         )
-        for index, call in enumerate(message.tool_calls or ())
+        for call in message.tool_calls or ()
     )
     usage = response.usage
     return ModelReply(
@@ -162,6 +164,13 @@ def _reply(response: Any, latency: float, attempts: int) -> ModelReply:
         finish_reason=choice.finish_reason,
         attempts=attempts,
     )
+
+
+def _arguments_text(arguments: Any) -> str:
+    """Arguments as JSON text; some OpenAI-compatible servers send an object instead."""
+    if arguments is None:
+        return ""
+    return arguments if isinstance(arguments, str) else json.dumps(arguments)
 
 
 def _describe(exc: Exception) -> str:
