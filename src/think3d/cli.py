@@ -375,6 +375,12 @@ def score(
             str(sum(r["method"] == "none" for r in group)),
         )
     output.print(table)
+    if benchmark == "blink":
+        from think3d.bench.scoring import BLINK_CHANCE_ALWAYS_B
+
+        output.print(
+            f"chance: always (B) scores {100 * BLINK_CHANCE_ALWAYS_B:.2f} % on BLINK Multi-view val"
+        )
     output.print(f"[green]wrote[/] {target}")
 
 

@@ -341,13 +341,20 @@ def test_servers_that_send_object_arguments_and_no_ids(task, scene_source):
 
     odd = reply("")
     odd.body["choices"][0]["message"]["tool_calls"] = [
-        {"type": "function", "function": {"name": "render_view", "arguments": {
-            "camera": 2, "mode": "ego", "azimuth": 0, "elevation": 0}}}]
+        {
+            "type": "function",
+            "function": {
+                "name": "render_view",
+                "arguments": {"camera": 2, "mode": "ego", "azimuth": 0, "elevation": 0},
+            },
+        }
+    ]
     odd.body["choices"][0]["finish_reason"] = "tool_calls"
     del odd.body["usage"]
     with ChatServer([Entry("reply", body=odd.body), reply("<answer>A</answer>")]) as server:
         episode = Think3DAgent(make_model(server)).run(task, scene_source)
     assert len(episode.renders) == 1 and episode.answer.choice == "A"
     sent = server.requests[1]["messages"][2]["tool_calls"][0]
-    assert sent["id"].startswith("call_") and json.loads(sent["function"]["arguments"])[
-        "camera"] == 2
+    assert (
+        sent["id"].startswith("call_") and json.loads(sent["function"]["arguments"])["camera"] == 2
+    )

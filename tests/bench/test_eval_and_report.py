@@ -218,3 +218,52 @@ def test_report_command_writes_tables_csv_and_heatmaps(tmp_path: Path):
         assert image.size[0] > 400 and image.mode in ("RGBA", "RGB")
     summary = write_report([a], tmp_path / "again")
     assert summary["tables"]["mindcube"]["A"]["Among"][0] == 50.0
+
+
+def test_vsi_table_has_the_paper_columns_and_blink_beside(tmp_path: Path):
+    rows = []
+    for category, correct in (
+        ("Route Plan", 4),
+        ("Rel. Dir. (easy)", 8),
+        ("Rel. Dir. (medium)", 6),
+        ("Rel. Dir. (hard)", 4),
+        ("Rel. Dist.", 5),
+        ("App. Order", 7),
+    ):
+        rows += [
+            {
+                "id": f"{category}{k}",
+                "run": 0,
+                "benchmark": "vsibench",
+                "category": category,
+                "correct": k < correct,
+                "options": {"A": "", "B": ""},
+            }
+            for k in range(10)
+        ]
+    rows += [
+        {
+            "id": f"b{k}",
+            "run": 0,
+            "benchmark": "blink",
+            "category": "Multi-view",
+            "correct": k < 3,
+            "options": {"A": "", "B": ""},
+        }
+        for k in range(4)
+    ]
+    table = build_table({"run": rows}, "vsibench")
+    assert table.columns == [
+        "Route Plan",
+        "Rel. Dir.",
+        "Rel. Dist.",
+        "App. Order",
+        "Avg",
+        "BLINK MV",
+    ]
+    cells = table.rows["run"]
+    assert cells["Rel. Dir."][0] == pytest.approx(60.0)  # mean of 80, 60, 40
+    assert cells["Rel. Dir."][2] == 30
+    assert cells["Avg"][0] == pytest.approx((40 + 60 + 50 + 70) / 4)
+    assert cells["BLINK MV"][0] == 75.0
+    assert table.chance["BLINK MV"] == pytest.approx(55.639, abs=1e-3)

@@ -149,6 +149,13 @@ def build_table(runs: dict[str, list[dict[str, Any]]], benchmark: str) -> Report
                 cells[column] = (mean, std, counts.get(column, 0))
         table_rows[name] = cells
         chance = chance or _chance(rows, benchmark)
+    if benchmark == "vsibench":  # the paper's table 2 puts BLINK Multi-view beside VSI
+        blink = build_table(runs, "blink")
+        if blink.rows:
+            columns = [*columns, "BLINK MV"]
+            for name, cells in blink.rows.items():
+                table_rows.setdefault(name, {})["BLINK MV"] = cells["Multi-view"]
+            chance["BLINK MV"] = blink.chance["Multi-view"]
     return ReportTable(benchmark, columns, table_rows, chance)
 
 
