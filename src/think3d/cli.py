@@ -303,6 +303,8 @@ def show(
 
 cache_app = typer.Typer(help="The reconstruction cache.", no_args_is_help=True)
 app.add_typer(cache_app, name="cache")
+rl_app = typer.Typer(help="Think3D-RL: data and training curves.", no_args_is_help=True)
+app.add_typer(rl_app, name="rl")
 
 
 @app.command()
@@ -537,6 +539,105 @@ def cache_build(
             hits += reconstruct(sample.load_images(), reconstructor).cache_hit
             progress.advance(task)
     output.print(f"{len(samples)} scenes cached ({hits} were already there)")
+
+
+@app.command("train")
+def train_command(
+    config: Annotated[Path, typer.Option(help="YAML settings (see configs/).")],
+    max_steps: Annotated[int | None, typer.Option(help="Stop after N steps.")] = None,
+    output_dir: Annotated[str | None, typer.Option(help="Override output_dir.")] = None,
+) -> None:
+    """Train the exploration policy with GRPO (in-process or under `accelerate launch`)."""
+    from think3d.rl.config import load_config
+    from think3d.rl.train import train
+
+    settings = load_config(config, max_steps=max_steps, output_dir=output_dir)
+    trainer = train(settings)
+    output.print(
+        f"[green]done[/]: {trainer.state.global_step} steps; logs in "
+        f"{settings.output_dir}/log_history.json (`think3d rl plot "
+        f"{settings.output_dir}`)"
+    )
+
+
+@rl_app.command("build-data")
+def rl_build_data(
+    out: Annotated[Path, typer.Option(help="Folder for train.jsonl and train_ids.json.")],
+    data_dir: Annotated[Path | None, typer.Option(help="MindCube files.")] = None,
+    size: Annotated[int, typer.Option(help="Training items.")] = 977,
+    seed: Annotated[int, typer.Option(help="Sampling seed.")] = 0,
+    reconstruct_scenes: Annotated[
+        bool, typer.Option("--reconstruct/--no-reconstruct", help="Fill the scene cache.")
+    ] = True,
+    shard: Annotated[str, typer.Option(help="i/n: reconstruct every n-th item only.")] = "0/1",
+    backend: Annotated[str, typer.Option(help="Reconstruction backend.")] = "pi3",
+    weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
+    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+) -> None:
+    """Sample MindCube training items (no evaluation scene) and precompute their scenes."""
+    from think3d.bench.datasets import load_mindcube_table
+    from think3d.bench.samples import write_ids
+    from think3d.recon import ReconstructionSettings, SceneCache, cache_key
+    from think3d.recon.preprocess import load_images
+    from think3d.rl.data import build_training_set, missing_scenes, write_rows
+
+    index, _, count = shard.partition("/")
+    if not (index.isdigit() and count.isdigit() and int(index) < int(count)):
+        raise Think3DError(f"--shard {shard!r}: use i/n with 0 <= i < n, e.g. 0/4")
+    train_items = load_mindcube_table("MindCube_train.jsonl", data_dir)
+    evaluation = load_mindcube_table("MindCube_tinybench.jsonl", data_dir)
+    chosen = build_training_set(train_items, evaluation, size=size, seed=seed)
+    write_ids(
+        out / "train_ids.json",
+        chosen.samples,
+        seed=seed,
+        description=f"MindCube_train items without tinybench scenes ({chosen.excluded} "
+        f"of {chosen.pool} excluded)",
+    )
+    cache = SceneCache()
+    reconstructor = _reconstructor(backend, weights, device)
+    paths: dict[str, str | None] = {}
+    mine = chosen.samples[int(index) :: int(count)]
+    with _progress() as progress:
+        task = progress.add_task("scenes", total=len(chosen.samples))
+        for sample in chosen.samples:
+            images = load_images(list(sample.images))
+            key = cache_key(
+                images,
+                reconstructor.name,
+                reconstructor.weights_id,
+                ReconstructionSettings().to_json(),
+            )
+            if reconstruct_scenes and sample in mine and cache.get(key) is None:
+                from think3d.recon import reconstruct
+
+                reconstruct(images, reconstructor, cache=cache)
+            path = cache.path(key)
+            paths[sample.id] = str(path)
+            progress.advance(task)
+    rows = write_rows(out / "train.jsonl", chosen.samples, lambda s: paths[s.id])
+    missing = missing_scenes(rows)
+    output.print(
+        f"{len(rows)} training items ({chosen.excluded} excluded for sharing a scene "
+        f"with the evaluation pool) → {out / 'train.jsonl'}"
+    )
+    if missing:
+        output.print(
+            f"[yellow]{len(missing)} scenes are not cached yet[/] (e.g. {missing[0]}): "
+            "run the other shards, or drop --no-reconstruct, before training"
+        )
+
+
+@rl_app.command("plot")
+def rl_plot(
+    run: Annotated[Path, typer.Argument(help="A training output_dir (log_history.json).")],
+    output_path: Annotated[Path | None, typer.Option("--output", "-o", help="PNG.")] = None,
+) -> None:
+    """Reward and turns-per-trajectory curves (the paper's RL dynamics figure)."""
+    from think3d.rl.plot import plot_dynamics
+
+    target = plot_dynamics(run / "log_history.json", output_path or run / "dynamics.png")
+    output.print(f"[green]wrote[/] {target}")
 
 
 @app.command()

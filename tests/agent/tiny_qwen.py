@@ -54,8 +54,8 @@ def build_tokenizer() -> PreTrainedTokenizerFast:
     return tokenizer
 
 
-def build(folder: Path, seed: int = 0) -> Path:
-    """Write a tiny Qwen3-VL checkpoint (model + processor) into ``folder``."""
+def build(folder: Path, seed: int = 0, chat_template: str = CHAT_TEMPLATE) -> Path:
+    """Write a tiny Qwen3-VL checkpoint (model, tokenizer, image processor) into ``folder``."""
     tokenizer = build_tokenizer()
     ids = {token: tokenizer.convert_tokens_to_ids(token) for token in SPECIAL}
     config = Qwen3VLConfig(
@@ -104,7 +104,7 @@ def build(folder: Path, seed: int = 0) -> Path:
         temporal_patch_size=2,
         size={"shortest_edge": 32 * 32, "longest_edge": 64 * 64},
     )
-    tokenizer.chat_template = CHAT_TEMPLATE
+    tokenizer.chat_template = chat_template
     folder.mkdir(parents=True, exist_ok=True)
     model.save_pretrained(folder)
     tokenizer.save_pretrained(folder)

@@ -118,6 +118,18 @@ class ToolSpec:
             "additionalProperties": False,
         }
 
+    def docstring(self) -> str:
+        """A Google-style docstring (description + ``Args:``) for frameworks that build tool
+        schemas from Python signatures, such as TRL's environments."""
+        properties = self._full_parameters(2)["properties"]
+        lines = [self.description, "", "Args:"]
+        for name in self.arguments:
+            text = properties[name]["description"].replace(
+                "1 to 2", "1 to the number of input images"
+            )
+            lines.append(f"    {name}: {text}")
+        return "\n".join(lines)
+
     def openai_schema(self, num_cameras: int) -> dict[str, Any]:
         """The ``tools`` entry of a Chat Completions request."""
         return {

@@ -25,6 +25,7 @@ __all__ = [
     "VSI_TASKS",
     "dataset_root",
     "load_benchmark",
+    "load_mindcube_table",
     "mindcube_setting",
     "parse_inline_options",
 ]
@@ -148,6 +149,17 @@ def load_benchmark(
     )
 
 
+def load_mindcube_table(
+    table_name: str,
+    data_dir: str | os.PathLike[str] | None = None,
+    work_dir: str | os.PathLike[str] | None = None,
+) -> list[Sample]:
+    """Every counted item of one MindCube JSONL (``MindCube_train.jsonl`` for RL)."""
+    root = dataset_root("mindcube", data_dir)
+    work = Path(work_dir) if work_dir else _default_work_dir("mindcube")
+    return _mindcube(root, work, table_name)
+
+
 def _expect_subset(subset: str, allowed: tuple[str, ...]) -> None:
     if subset not in allowed:
         raise InvalidInputError(f"subset: {subset!r}; use one of {', '.join(allowed)}")
@@ -166,13 +178,13 @@ def _find(root: Path, name: str) -> Path:
     raise MissingDataError(f"{root}: {name} not found; is this the right --data-dir?")
 
 
-def _mindcube(root: Path, work: Path) -> list[Sample]:
+def _mindcube(root: Path, work: Path, table_name: str = "MindCube_tinybench.jsonl") -> list[Sample]:
     archive = root / "data.zip"
-    if not any(root.rglob("MindCube_tinybench.jsonl")) and archive.is_file():
+    if not any(root.rglob(table_name)) and archive.is_file():
         with zipfile.ZipFile(archive) as bundle:
             bundle.extractall(work)
         root = work
-    table = _find(root, "MindCube_tinybench.jsonl")
+    table = _find(root, table_name)
     bases = [root, root / "data", table.parent, table.parent.parent]
     samples = []
     for line in table.read_text(encoding="utf-8").splitlines():

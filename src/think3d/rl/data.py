@@ -1,0 +1,97 @@
+"""Training data for Think3D-RL: MindCube training items, minus every evaluation scene, with
+their reconstructions precomputed in the shared cache.
+
+A *scene* is the set of folders holding an item's images; an item is dropped when any of its
+image folders also holds images of an evaluation item (the authors' set shares about 30
+scenes with the tinybench). The sample is seeded and its ids are saved.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from think3d._io import atomic_write_bytes
+from think3d.bench.samples import Sample, seeded_subset
+from think3d.errors import InvalidInputError
+
+__all__ = [
+    "TrainingSet",
+    "build_training_set",
+    "missing_scenes",
+    "read_rows",
+    "scene_folders",
+    "write_rows",
+]
+
+
+def scene_folders(sample: Sample) -> set[str]:
+    """The folders of a sample's images: its scene identity."""
+    return {Path(path).parent.as_posix() for path in sample.images}
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    samples: list[Sample]
+    excluded: int
+    pool: int
+
+
+def build_training_set(
+    train: Sequence[Sample], evaluation: Sequence[Sample], *, size: int = 977, seed: int = 0
+) -> TrainingSet:
+    """``size`` training samples (seeded), none sharing a scene with ``evaluation``."""
+    held_out = set().union(*(scene_folders(s) for s in evaluation)) if evaluation else set()
+    eligible = [s for s in train if not scene_folders(s) & held_out]
+    if len(eligible) < size:
+        raise InvalidInputError(
+            f"size: only {len(eligible)} training items remain after excluding evaluation "
+            f"scenes; ask for at most that many"
+        )
+    # One seeded ranking over all eligible items (categories are not balanced here).
+    flat = [
+        Sample(s.id, s.images, s.question, s.options, s.answer, "all", s.source) for s in eligible
+    ]
+    chosen_ids = {s.id for s in seeded_subset(flat, size, seed, ["all"])}
+    chosen = [s for s in eligible if s.id in chosen_ids]
+    return TrainingSet(samples=chosen, excluded=len(train) - len(eligible), pool=len(train))
+
+
+def write_rows(
+    path: str | os.PathLike[str],
+    samples: Sequence[Sample],
+    scene_of: Callable[[Sample], str | None],
+) -> list[dict[str, Any]]:
+    """One JSONL row per sample: question, options, answer, images and its cached scene."""
+    rows = [
+        {
+            "id": s.id,
+            "question": s.question,
+            "options": s.options,
+            "answer": s.answer,
+            "category": s.category,
+            "images": list(s.images),
+            "scene": scene_of(s),
+        }
+        for s in samples
+    ]
+    atomic_write_bytes(path, "".join(json.dumps(r) + "\n" for r in rows).encode("utf-8"))
+    return rows
+
+
+def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    path = Path(path)
+    if not path.is_file():
+        raise InvalidInputError(f"{path}: no training data; run `think3d rl build-data` first")
+    return [
+        json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()
+    ]
+
+
+def missing_scenes(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Ids of rows whose precomputed scene file is absent (reported before training)."""
+    return [row["id"] for row in rows if not row.get("scene") or not Path(row["scene"]).is_file()]

@@ -1,0 +1,92 @@
+"""The Think3D-RL environment for TRL's ``environment_factory``: one instance per rollout.
+
+Its one public method, ``render_view``, is the agent's tool: the same validation, error
+messages, captions, budget and renderer (imported from :mod:`think3d.agent` and
+:mod:`think3d.render`, never copied). Heavy state (loaded scenes) lives in the instance and is
+shared through a per-process cache; episode state is set by ``reset(**row)``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+from PIL import Image
+
+from think3d.agent.prompts import render_prompt
+from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, ToolSpec, caption
+from think3d.agent.tool import validate_arguments as _validate
+from think3d.render import render_view as _render
+from think3d.scene import Scene, load_scene
+
+__all__ = ["Think3DEnv"]
+
+
+@functools.lru_cache(maxsize=64)
+def _scene(path: str) -> Scene:
+    return load_scene(path)
+
+
+class Think3DEnv:
+    """One rollout over a cached scene.
+
+    Args:
+        max_renders: the render budget K, as in evaluation.
+        render_size: long side of each render (its image tokens count towards TRL's
+            ``max_completion_length``).
+        tool: the render tool or an ablation of it.
+    """
+
+    def __init__(
+        self, max_renders: int = 3, render_size: int = 336, tool: ToolSpec = RENDER_VIEW
+    ) -> None:
+        self._max_renders = max_renders
+        self._render_size = render_size
+        self._tool = tool
+        self._scene_path: str | None = None
+        self.log: list[dict[str, Any]] = []
+        self.renders = 0
+
+    def reset(self, **row: Any) -> str | None:
+        """Start an episode on the row's scene (``row["scene"]``: a scene ``.npz`` path)."""
+        self._scene_path = str(row["scene"])
+        self.log = []
+        self.renders = 0
+        return None
+
+    def render_view(
+        self, camera: int, mode: str, azimuth: float, elevation: float
+    ) -> list[dict[str, Any]] | str:
+        arguments = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
+        if self.renders >= self._max_renders:
+            message = f"Refused: the render budget of {self._max_renders} is used up; answer now."
+            self.log.append({"arguments": arguments, "valid": False, "error": message})
+            return message
+        checked = _validate(arguments, self._num_cameras(), spec=self._tool)
+        if isinstance(checked, ToolError):
+            self.log.append({"arguments": arguments, "valid": False, "error": checked.message})
+            return checked.message
+        return self._observation(checked, arguments)
+
+    render_view.__doc__ = RENDER_VIEW.docstring()
+
+    def _num_cameras(self) -> int:
+        return self._loaded().num_cameras
+
+    def _loaded(self) -> Scene:
+        if self._scene_path is None:
+            raise RuntimeError("Think3DEnv.reset(scene=...) must be called before a render")
+        return _scene(self._scene_path)
+
+    def _observation(self, args: RenderArgs, arguments: dict[str, Any]) -> list[dict[str, Any]]:
+        self.renders += 1
+        image = _render(
+            self._loaded(), args.camera, args.mode, args.azimuth, args.elevation, self._render_size
+        ).image
+        text = caption(self.renders, args)
+        if self.renders == self._max_renders:
+            text += "\n" + render_prompt("final_turn", max_renders=self._max_renders)
+        self.log.append(
+            {"arguments": arguments, "valid": True, "render": self.renders, "view": args.to_json()}
+        )
+        return [{"type": "image", "image": Image.fromarray(image)}, {"type": "text", "text": text}]

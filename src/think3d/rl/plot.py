@@ -1,0 +1,68 @@
+"""Training dynamics from TRL's log history: reward and tool calls per trajectory."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from pathlib import Path
+
+from think3d._io import atomic_write_bytes
+from think3d.errors import InvalidInputError, MissingDependencyError
+
+__all__ = ["plot_dynamics", "read_curves"]
+
+
+def read_curves(log_history: str | os.PathLike[str]) -> dict[str, list[tuple[int, float]]]:
+    """``reward``, ``accuracy``, ``format`` and ``turns`` (tool calls per rollout) by step."""
+    path = Path(log_history)
+    if not path.is_file():
+        raise InvalidInputError(f"{path}: no log history (it is written at the end of training)")
+    curves: dict[str, list[tuple[int, float]]] = {
+        "reward": [],
+        "accuracy": [],
+        "format": [],
+        "turns": [],
+    }
+    names = {
+        "reward": "reward",
+        "rewards/accuracy/mean": "accuracy",
+        "rewards/format/mean": "format",
+        "tools/call_frequency": "turns",
+    }
+    for entry in json.loads(path.read_text()):
+        step = int(entry.get("step", 0))
+        for key, curve in names.items():
+            if key in entry:
+                curves[curve].append((step, float(entry[key])))
+    return curves
+
+
+def plot_dynamics(log_history: str | os.PathLike[str], output: str | os.PathLike[str]) -> Path:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:
+        raise MissingDependencyError("plots need matplotlib: pip install 'think3d[bench]'") from exc
+    curves = read_curves(log_history)
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9, 3.4), dpi=120)
+    for name in ("reward", "accuracy", "format"):
+        if curves[name]:
+            steps, values = zip(*curves[name], strict=True)
+            left.plot(steps, values, label=name)
+    left.set_xlabel("step")
+    left.set_title("reward")
+    left.legend()
+    if curves["turns"]:
+        steps, values = zip(*curves["turns"], strict=True)
+        right.plot(steps, values, color="tab:green")
+    right.set_xlabel("step")
+    right.set_title("tool calls per trajectory")
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    plt.close(figure)
+    atomic_write_bytes(output, buffer.getvalue())
+    return Path(output)

@@ -1,0 +1,180 @@
+"""``train(config)``: Think3D-RL on TRL's ``GRPOTrainer`` with ``environment_factory``.
+
+TRL owns rollouts, tool-call parsing through the chat template, the tool-response mask,
+the GRPO loss, distribution and checkpoints; think3d owns the environment (the agent's tool),
+the rewards, the data and the configuration. Runs in-process or under ``accelerate launch``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from think3d.agent.prompts import render_prompt
+from think3d.errors import InvalidInputError, MissingDependencyError
+from think3d.rl.config import RLConfig
+from think3d.rl.data import missing_scenes, read_rows
+from think3d.rl.environment import Think3DEnv
+from think3d.rl.rewards import accuracy_reward, format_reward, zero_view_penalty
+
+__all__ = ["build_dataset", "freeze_vision_tower", "reward_functions", "train"]
+
+
+def build_dataset(rows: Sequence[dict[str, Any]], config: RLConfig) -> Any:
+    """TRL rows: a system prompt, the labelled images and the question; images in ``images``."""
+    from datasets import Dataset
+    from PIL import Image
+
+    records = []
+    for row in rows:
+        images = [Image.open(path).convert("RGB") for path in row["images"]]
+        system = render_prompt(
+            "system",
+            num_images=len(images),
+            tools=config.tools,
+            max_renders=config.max_renders,
+            text_protocol=False,
+            tool_schema="",
+        )
+        content: list[dict[str, Any]] = []
+        for number in range(1, len(images) + 1):
+            content += [
+                {"type": "text", "text": f"Image {number} (camera {number}):"},
+                {"type": "image"},
+            ]
+        content.append(
+            {
+                "type": "text",
+                "text": render_prompt(
+                    "task", question=row["question"], options=row.get("options") or {}
+                ),
+            }
+        )
+        records.append(
+            {
+                "prompt": [
+                    {"role": "system", "content": [{"type": "text", "text": system}]},
+                    {"role": "user", "content": content},
+                ],
+                "images": images,
+                "answer": row["answer"],
+                "letters": "".join(row.get("options") or "ABCD"),
+                "scene": row["scene"] or "",
+                "id": row["id"],
+            }
+        )
+    return Dataset.from_list(records)
+
+
+def _turns(completion: Any) -> list[str]:
+    """The assistant turns of a TRL completion, tool calls rewritten as ``<tool_call>`` text."""
+    if isinstance(completion, str):
+        return [completion]
+    turns = []
+    for message in completion:
+        if message.get("role") != "assistant":
+            continue
+        text = message.get("content") or ""
+        if isinstance(text, list):
+            text = "".join(part.get("text") or "" for part in text)
+        for call in message.get("tool_calls") or []:
+            function = call.get("function", {})
+            text += (
+                "<tool_call>"
+                + json.dumps({"name": function.get("name"), "arguments": function.get("arguments")})
+                + ("</tool_call>")
+            )
+        turns.append(text)
+    return turns
+
+
+def reward_functions(config: RLConfig) -> list[Any]:
+    """TRL reward callables: accuracy and format (weighted by ``reward_weights``)."""
+
+    def accuracy(completions, answer, letters, environments=None, **_: Any) -> list[float]:
+        rewards = []
+        for index, completion in enumerate(completions):
+            turns = _turns(completion)
+            value = accuracy_reward(turns[-1] if turns else "", answer[index], letters[index])
+            if config.zero_view_weight and environments is not None:
+                views = [e["view"] for e in environments[index].log if e.get("valid")]
+                value += config.zero_view_weight * zero_view_penalty(views)
+            rewards.append(value)
+        return rewards
+
+    def format(completions, letters, **_: Any) -> list[float]:
+        return [format_reward(_turns(c), letters[i]) for i, c in enumerate(completions)]
+
+    accuracy.__name__, format.__name__ = "accuracy", "format"
+    return [accuracy, format]
+
+
+def freeze_vision_tower(model: Any) -> int:
+    """Freeze the vision encoder (and its merger); returns how many tensors were frozen."""
+    frozen = 0
+    for name, parameter in model.named_parameters():
+        if ".visual." in f".{name}" or "vision_tower" in name:
+            parameter.requires_grad_(False)
+            frozen += 1
+    if frozen == 0:
+        raise InvalidInputError("freeze_vision: found no vision tower parameters in the model")
+    return frozen
+
+
+def train(
+    config: RLConfig,
+    *,
+    trainer_class: Any = None,
+    callbacks: Sequence[Any] = (),
+    model: Any = None,
+    environment_factory: Any = None,
+) -> Any:
+    """Train; returns the trainer (its ``state.log_history`` holds the logged metrics).
+
+    Args:
+        config: the run.
+        trainer_class: a ``GRPOTrainer`` subclass (default ``GRPOTrainer``).
+        callbacks: ``transformers`` trainer callbacks.
+        model: an already loaded policy (else ``config.model`` is loaded).
+        environment_factory: override of the environment factory (default: ``Think3DEnv``).
+    """
+    try:
+        from transformers import AutoModelForImageTextToText
+        from trl import GRPOConfig, GRPOTrainer
+    except ImportError as exc:
+        raise MissingDependencyError("training needs TRL: pip install 'think3d[rl]'") from exc
+    from think3d.rl.processor import load_processor
+
+    rows = read_rows(config.data)
+    missing = missing_scenes(rows) if config.tools else []
+    if missing:
+        raise InvalidInputError(
+            f"{len(missing)} of {len(rows)} training scenes are not in the cache (first: "
+            f"{missing[0]}); run `think3d rl build-data` with reconstruction before training"
+        )
+    processor = load_processor(config.model)
+    policy = model or AutoModelForImageTextToText.from_pretrained(config.model)
+    if config.freeze_vision:
+        freeze_vision_tower(policy)
+    factory = None
+    if config.tools:
+        factory = environment_factory or (
+            lambda: Think3DEnv(config.max_renders, config.render_size)
+        )
+    arguments = GRPOConfig(**config.grpo_arguments())
+    trainer = (trainer_class or GRPOTrainer)(
+        model=policy,
+        reward_funcs=reward_functions(config),
+        args=arguments,
+        train_dataset=build_dataset(rows, config),
+        processing_class=processor,
+        environment_factory=factory,
+        callbacks=list(callbacks) or None,
+    )
+    trainer.train()
+    output = Path(config.output_dir)
+    output.mkdir(parents=True, exist_ok=True)
+    (output / "log_history.json").write_text(json.dumps(trainer.state.log_history, indent=1))
+    return trainer

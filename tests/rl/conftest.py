@@ -1,0 +1,3 @@
+"""RL tests reuse the agent's demo-room fixture."""
+
+from ..agent.conftest import room  # noqa: F401  (a fixture, registered by import)

@@ -1,0 +1,109 @@
+"""Rewards as a table of completions; the data builder; the config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from think3d.bench.samples import Sample
+from think3d.errors import InvalidInputError
+from think3d.rl.config import RLConfig, load_config
+from think3d.rl.data import build_training_set, missing_scenes, read_rows, write_rows
+from think3d.rl.rewards import accuracy_reward, format_reward, total_reward, zero_view_penalty
+
+CALL = (
+    '<tool_call>{"name": "render_view", "arguments": {"camera": 1, "mode": "ego", '
+    '"azimuth": 30, "elevation": 0}}</tool_call>'
+)
+
+
+@pytest.mark.parametrize(
+    ("turns", "answer", "accuracy", "format_"),
+    [
+        ([CALL, "So it is <answer>B</answer>"], "B", 1.0, 1.0),
+        (["<answer>B</answer>"], "B", 1.0, 1.0),  # answering at once is fine
+        (["<answer>A</answer>"], "B", 0.0, 1.0),
+        (["The answer is B."], "B", 0.0, 0.0),  # outside the tags
+        (["<ANSWER>b</ANSWER>"], "B", 1.0, 1.0),  # lowercase tags and letter parse strictly
+        (["<answer>A</answer> no, <answer>B</answer>"], "B", 0.0, 0.0),  # two answers
+        (["I cannot tell."], "B", 0.0, 0.0),  # no answer
+        (["<tool_call>{not json}</tool_call>", "<answer>B</answer>"], "B", 1.0, 0.0),
+        (["thinking without a call", "<answer>B</answer>"], "B", 1.0, 0.0),
+        ([CALL, CALL], "B", 0.0, 0.0),  # never answered
+        ([], "B", 0.0, 0.0),
+    ],
+)
+def test_reward_table(turns, answer, accuracy, format_):
+    final = turns[-1] if turns else ""
+    assert accuracy_reward(final, answer) == accuracy
+    assert format_reward(turns) == format_
+    assert total_reward(turns, answer) == accuracy + format_
+
+
+def test_zero_view_penalty_is_off_by_default():
+    views = [{"azimuth": 0.0, "elevation": 0.0}, {"azimuth": 45.0, "elevation": 0.0}]
+    assert zero_view_penalty(views) == -1.0
+    assert total_reward(["<answer>B</answer>"], "B", views=views) == 2.0
+    assert total_reward(["<answer>B</answer>"], "B", views=views, zero_view_weight=0.5) == 1.5
+
+
+def sample(item_id: str, scene: str) -> Sample:
+    return Sample(
+        id=item_id,
+        images=(f"img/{scene}/1.png", f"img/{scene}/2.png"),
+        question="q",
+        options={"A": "", "B": ""},
+        answer="A",
+        category="among",
+    )
+
+
+def test_training_set_excludes_every_evaluation_scene_and_is_seeded():
+    train = [sample(f"among_t{k}", f"scene{k % 40}") for k in range(200)]
+    evaluation = [sample(f"among_e{k}", f"scene{k}") for k in range(10)]  # scenes 0..9
+    chosen = build_training_set(train, evaluation, size=100, seed=3)
+    assert chosen.excluded == 50 and chosen.pool == 200
+    assert len(chosen.samples) == 100
+    assert not any(int(s.images[0].split("scene")[1].split("/")[0]) < 10 for s in chosen.samples)
+    again = build_training_set(list(reversed(train)), evaluation, size=100, seed=3)
+    assert sorted(s.id for s in again.samples) == sorted(s.id for s in chosen.samples)
+    other = build_training_set(train, evaluation, size=100, seed=4)
+    assert {s.id for s in other.samples} != {s.id for s in chosen.samples}
+    with pytest.raises(InvalidInputError, match="only 150"):
+        build_training_set(train, evaluation, size=151)
+
+
+def test_missing_cache_entries_are_reported(tmp_path: Path):
+    present = tmp_path / "a.npz"
+    present.write_bytes(b"x")
+    samples = [sample("among_1", "s1"), sample("among_2", "s2")]
+    rows = write_rows(
+        tmp_path / "train.jsonl",
+        samples,
+        lambda s: str(present) if s.id == "among_1" else str(tmp_path / "no.npz"),
+    )
+    assert missing_scenes(rows) == ["among_2"]
+    assert read_rows(tmp_path / "train.jsonl") == rows
+
+
+def test_config_defaults_are_the_papers_and_unknown_keys_fail(tmp_path: Path):
+    config = load_config(Path(__file__).parents[2] / "configs" / "think3d_rl.yaml")
+    assert config == RLConfig()
+    assert (
+        config.num_generations,
+        config.per_device_train_batch_size,
+        config.gradient_accumulation_steps,
+        config.learning_rate,
+    ) == (8, 8, 4, 1e-6)
+    arguments = config.grpo_arguments()
+    assert arguments["lr_scheduler_type"] == "cosine" and arguments["warmup_steps"] == 0.05
+    assert arguments["loss_type"] == "grpo" and arguments["beta"] == 0.0
+    baseline = load_config(Path(__file__).parents[2] / "configs" / "standard_grpo.yaml")
+    assert baseline.tools is False
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model: x\nlearning_rte: 1.0\n")
+    with pytest.raises(InvalidInputError, match="learning_rte"):
+        load_config(bad)
+    with pytest.raises(InvalidInputError, match="multiple of num_generations"):
+        RLConfig(num_generations=3, per_device_train_batch_size=8)
