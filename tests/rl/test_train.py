@@ -73,13 +73,13 @@ class ScriptedPolicy:
         return force
 
 
-def scene_rows(folder: Path, count: int = 4) -> list:
+def scene_rows(folder: Path, count: int = 4, cameras_per_scene: int = 2) -> list:
     from think3d.bench.samples import Sample
 
     samples = []
     for k in range(count):
         cameras = []
-        for eye_x in (0.0, 0.8 + 0.1 * k):
+        for eye_x in [0.0, *(0.8 * c + 0.1 * k for c in range(1, cameras_per_scene))]:
             eye = np.array([eye_x, 0.0, 0.0])
             cameras.append(
                 Camera(
