@@ -527,10 +527,8 @@ def cache_build(
     from think3d.bench.datasets import load_benchmark
     from think3d.recon import reconstruct
 
-    index, _, count = shard.partition("/")
-    if not (index.isdigit() and count.isdigit() and int(index) < int(count)):
-        raise Think3DError(f"--shard {shard!r}: use i/n with 0 <= i < n, e.g. 0/4")
-    samples = load_benchmark(benchmark, subset, data_dir)[int(index) :: int(count)]
+    index, count = _shard(shard)
+    samples = load_benchmark(benchmark, subset, data_dir)[index::count]
     reconstructor = _reconstructor(backend, weights, device)
     hits = 0
     with _progress() as progress:
@@ -581,9 +579,7 @@ def rl_build_data(
     from think3d.recon.preprocess import load_images
     from think3d.rl.data import build_training_set, missing_scenes, write_rows
 
-    index, _, count = shard.partition("/")
-    if not (index.isdigit() and count.isdigit() and int(index) < int(count)):
-        raise Think3DError(f"--shard {shard!r}: use i/n with 0 <= i < n, e.g. 0/4")
+    index, count = _shard(shard)
     train_items = load_mindcube_table("MindCube_train.jsonl", data_dir)
     evaluation = load_mindcube_table("MindCube_tinybench.jsonl", data_dir)
     chosen = build_training_set(train_items, evaluation, size=size, seed=seed)
@@ -678,6 +674,14 @@ def export(
         output.print(f"[green]wrote[/] {scene.export_ply(ply)}")
     if cameras is not None:
         output.print(f"[green]wrote[/] {scene.export_cameras_json(cameras)}")
+
+
+def _shard(shard: str) -> tuple[int, int]:
+    """``"i/n"`` → ``(i, n)``: this process takes every n-th item, starting at i."""
+    index, _, count = shard.partition("/")
+    if not (index.isdigit() and count.isdigit() and int(index) < int(count)):
+        raise Think3DError(f"--shard {shard!r}: use i/n with 0 <= i < n, e.g. 0/4")
+    return int(index), int(count)
 
 
 def _check_inputs(images: list[Path] | None, video: Path | None) -> None:
