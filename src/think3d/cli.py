@@ -593,7 +593,7 @@ def rl_build_data(
     cache = SceneCache()
     reconstructor = _reconstructor(backend, weights, device)
     paths: dict[str, str | None] = {}
-    mine = chosen.samples[int(index) :: int(count)]
+    mine = chosen.samples[index::count]
     with _progress() as progress:
         task = progress.add_task("scenes", total=len(chosen.samples))
         for sample in chosen.samples:
