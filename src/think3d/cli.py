@@ -581,7 +581,8 @@ def rl_build_data(
 
     index, count = _shard(shard)
     train_items = load_mindcube_table("MindCube_train.jsonl", data_dir)
-    evaluation = load_mindcube_table("MindCube_tinybench.jsonl", data_dir)
+    # Every tinybench scene is held out, counted settings or not.
+    evaluation = load_mindcube_table("MindCube_tinybench.jsonl", data_dir, counted_only=False)
     chosen = build_training_set(train_items, evaluation, size=size, seed=seed)
     write_ids(
         out / "train_ids.json",

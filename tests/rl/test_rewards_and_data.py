@@ -107,3 +107,50 @@ def test_config_defaults_are_the_papers_and_unknown_keys_fail(tmp_path: Path):
         load_config(bad)
     with pytest.raises(InvalidInputError, match="multiple of num_generations"):
         RLConfig(num_generations=3, per_device_train_batch_size=8)
+
+
+def test_build_data_command(tmp_path: Path):
+    import json
+
+    from ..bench.fixtures import mindcube_folder
+    from ..test_cli import think3d
+
+    root = mindcube_folder(tmp_path / "mc", per_setting=4)
+    table = root / "data" / "raw" / "MindCube_tinybench.jsonl"
+    items = [json.loads(line) for line in table.read_text().splitlines()]
+    train = []
+    for k, item in enumerate(items):  # a copy of every eval item (same scene) + a fresh scene
+        train.append({**item, "id": f"among_shared{k}"})
+        fresh = [
+            path.replace("/among_", "/fresh_among_")
+            .replace("/around", "/fresh_around")
+            .replace("/rotation", "/fresh_rotation")
+            .replace("/other", "/fresh_other")
+            for path in item["images"]
+        ]
+        for old, new in zip(item["images"], fresh, strict=True):
+            (root / "data" / new).parent.mkdir(parents=True, exist_ok=True)
+            (root / "data" / new).write_bytes((root / "data" / old).read_bytes())
+        train.append({**item, "id": f"among_fresh{k}", "images": fresh})
+    (table.parent / "MindCube_train.jsonl").write_text("".join(json.dumps(t) + "\n" for t in train))
+    result = think3d(
+        "rl",
+        "build-data",
+        "--data-dir",
+        str(root),
+        "--out",
+        str(tmp_path / "rl"),
+        "--size",
+        "5",
+        "--no-reconstruct",
+        "--backend",
+        "colmap",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    rows = read_rows(tmp_path / "rl" / "train.jsonl")
+    assert len(rows) == 5 and all(r["id"].startswith("among_fresh") for r in rows)
+    assert f"{len(train) // 2} excluded" in result.stdout
+    assert "5 scenes are not cached yet" in result.stdout
+    ids = json.loads((tmp_path / "rl" / "train_ids.json").read_text())["ids"]
+    assert ids == [r["id"] for r in rows]

@@ -153,11 +153,14 @@ def load_mindcube_table(
     table_name: str,
     data_dir: str | os.PathLike[str] | None = None,
     work_dir: str | os.PathLike[str] | None = None,
+    *,
+    counted_only: bool = True,
 ) -> list[Sample]:
-    """Every counted item of one MindCube JSONL (``MindCube_train.jsonl`` for RL)."""
+    """The items of one MindCube JSONL (``MindCube_train.jsonl`` for RL); with
+    ``counted_only=False`` also those outside the three settings (for scene exclusion)."""
     root = dataset_root("mindcube", data_dir)
     work = Path(work_dir) if work_dir else _default_work_dir("mindcube")
-    return _mindcube(root, work, table_name)
+    return _mindcube(root, work, table_name, counted_only)
 
 
 def _expect_subset(subset: str, allowed: tuple[str, ...]) -> None:
@@ -178,7 +181,9 @@ def _find(root: Path, name: str) -> Path:
     raise MissingDataError(f"{root}: {name} not found; is this the right --data-dir?")
 
 
-def _mindcube(root: Path, work: Path, table_name: str = "MindCube_tinybench.jsonl") -> list[Sample]:
+def _mindcube(
+    root: Path, work: Path, table_name: str = "MindCube_tinybench.jsonl", counted_only: bool = True
+) -> list[Sample]:
     archive = root / "data.zip"
     if not any(root.rglob(table_name)) and archive.is_file():
         with zipfile.ZipFile(archive) as bundle:
@@ -192,7 +197,7 @@ def _mindcube(root: Path, work: Path, table_name: str = "MindCube_tinybench.json
             continue
         item = json.loads(line)
         setting = mindcube_setting(item["id"])
-        if setting is None:
+        if setting is None and counted_only:
             continue
         images = tuple(str(_resolve(bases, path)) for path in item["images"])
         samples.append(
@@ -202,7 +207,7 @@ def _mindcube(root: Path, work: Path, table_name: str = "MindCube_tinybench.json
                 question=item["question"],
                 options=parse_inline_options(item["question"]),
                 answer=str(item["gt_answer"]).strip().strip("().").upper(),
-                category=setting,
+                category=setting or "uncounted",
                 source={"benchmark": "mindcube"},
             )
         )
