@@ -19,6 +19,7 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
 import argparse  # noqa: E402
+import re  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -47,50 +48,56 @@ SUFFIX = ', "mode": "global", "azimuth": 30, "elevation": 20}}\n</tool_call>'
 
 
 class CameraChoice:
-    """Turn 1: the call with a free camera digit; turn 2: the answer the render allows."""
+    """Turn 1: the call with a free camera digit; turn 2: the answer the render allows.
+
+    The turn and each row's chosen camera are read from the prompt itself (a tool response
+    present means turn 2), so the script cannot drift out of step with TRL's generate calls.
+    """
 
     def __init__(self, tokenizer) -> None:
         encode = lambda text: tokenizer.encode(text, add_special_tokens=False)  # noqa: E731
+        self.tokenizer = tokenizer
         self.prefix, self.suffix = encode(PREFIX), encode(SUFFIX)
         self.digits = [tokenizer.convert_tokens_to_ids(d) for d in ("1", "2", "3", "4")]
         self.right_camera: int | None = None
         self.initial_probability = 0.0
         self.right, self.wrong = encode("<answer>B</answer>"), encode("<answer>A</answer>")
         self.eos = tokenizer.convert_tokens_to_ids("<|im_end|>")
-        self.calls = 0
-        self.chosen: list[int] = []  # per row of the current group: the camera it chose
 
     def processor(self):
-        turn, self.calls = self.calls % 2, self.calls + 1
-        state = {"start": None}
+        state: dict = {"start": None}
 
         def constrain(input_ids: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
             if state["start"] is None:
                 state["start"] = input_ids.shape[1]
-                if turn == 0:
-                    self.chosen = [0] * scores.shape[0]
+                texts = self.tokenizer.batch_decode(input_ids)
+                state["answers"] = [
+                    None
+                    if "<tool_response>" not in text
+                    else (
+                        self.right
+                        if re.findall(r'"camera": (\d)', text)[-1] == str(self.right_camera)
+                        else self.wrong
+                    )
+                    for text in texts
+                ]
             position = input_ids.shape[1] - state["start"]
             out = torch.full_like(scores, float("-inf"))
             for row in range(scores.shape[0]):
-                if turn == 0:
-                    if position < len(self.prefix):
-                        out[row, self.prefix[position]] = 0.0
-                    elif position == len(self.prefix):  # the model's own choice
-                        if self.right_camera is None:
-                            probabilities = scores[:, self.digits].softmax(-1).mean(0)
-                            self.right_camera = 1 + int(probabilities.argmin())
-                            self.initial_probability = float(probabilities.min())
-                        out[row, self.digits] = scores[row, self.digits]
-                    else:
-                        if position == len(self.prefix) + 1:
-                            self.chosen[row] = 1 + self.digits.index(int(input_ids[row, -1]))
-                        rest = position - len(self.prefix) - 1
-                        token = self.suffix[rest] if rest < len(self.suffix) else self.eos
-                        out[row, token] = 0.0
+                answer = state["answers"][row]
+                if answer is not None:
+                    out[row, answer[position] if position < len(answer) else self.eos] = 0.0
+                elif position < len(self.prefix):
+                    out[row, self.prefix[position]] = 0.0
+                elif position == len(self.prefix):  # the model's own choice
+                    if self.right_camera is None:
+                        probabilities = scores[:, self.digits].softmax(-1).mean(0)
+                        self.right_camera = 1 + int(probabilities.argmin())
+                        self.initial_probability = float(probabilities.min())
+                    out[row, self.digits] = scores[row, self.digits]
                 else:
-                    script = self.right if self.chosen[row] == self.right_camera else self.wrong
-                    token = script[position] if position < len(script) else self.eos
-                    out[row, token] = 0.0
+                    rest = position - len(self.prefix) - 1
+                    out[row, self.suffix[rest] if rest < len(self.suffix) else self.eos] = 0.0
             return out
 
         return constrain

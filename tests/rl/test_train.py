@@ -47,26 +47,26 @@ BAD = [
 
 
 class ScriptedPolicy:
-    """Row r of every generate() call follows script r % 2; calls alternate turn 1 / turn 2."""
+    """Row r follows script r % 2; the turn is read from the prompt (a tool response present
+    means turn 2), so the script stays in step with TRL's generate calls."""
 
     def __init__(self, tokenizer) -> None:
         encode = lambda text: tokenizer.encode(text, add_special_tokens=False)  # noqa: E731
+        self.tokenizer = tokenizer
         self.scripts = [[encode(t) for t in GOOD], [encode(t) for t in BAD]]
         self.eos = tokenizer.convert_tokens_to_ids("<|im_end|>")
-        self.calls = 0
 
     def processor(self):
-        turn = self.calls % 2
-        self.calls += 1
-        state = {"start": None}
+        state = {"start": None, "turn": 0}
 
         def force(input_ids: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
             if state["start"] is None:
                 state["start"] = input_ids.shape[1]
+                state["turn"] = int("<tool_response>" in self.tokenizer.decode(input_ids[0]))
             position = input_ids.shape[1] - state["start"]
             forced = torch.full_like(scores, float("-inf"))
             for row in range(scores.shape[0]):
-                script = self.scripts[row % 2][turn]
+                script = self.scripts[row % 2][state["turn"]]
                 forced[row, script[position] if position < len(script) else self.eos] = 0.0
             return forced
 
