@@ -19,6 +19,16 @@ MODULES = [
     "think3d.synthetic",
     "think3d.threads",
     "think3d.viz",
+    "think3d.answers",
+    "think3d.recon",
+    "think3d.recon.pi3",
+    "think3d.agent",
+    "think3d.agent.tool",
+    "think3d.models",
+    "think3d.bench",
+    "think3d.bench.scoring",
+    "think3d.rl",
+    "think3d.rl.rewards",
 ]
 
 
