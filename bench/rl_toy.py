@@ -130,7 +130,7 @@ def main() -> None:
             num_generations=8,
             per_device_train_batch_size=8,
             gradient_accumulation_steps=1,
-            learning_rate=3e-3,
+            learning_rate=1e-3,
             warmup_ratio=0.0,
             max_steps=args.steps,
             bf16=False,
@@ -138,7 +138,12 @@ def main() -> None:
             render_size=32,
             format_weight=0.0,
             logging_steps=1,
-            extra={"use_cpu": True, "lr_scheduler_type": "constant", "temperature": 1.0},
+            extra={
+                "use_cpu": True,
+                "lr_scheduler_type": "constant",
+                "temperature": 1.0,
+                "weight_decay": 0.0,
+            },
         )
         started = time.perf_counter()
         train(
