@@ -105,7 +105,7 @@ class CameraChoice:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--steps", type=int, default=80)
     parser.add_argument("--out", default="out/rl_toy")
     args = parser.parse_args()
     out = Path(args.out)
