@@ -30,6 +30,7 @@ from think3d.agent.tool import (
     ToolError,
     ToolSpec,
     caption,
+    refusal,
     validate_arguments,
 )
 from think3d.answers import parse_choice
@@ -113,7 +114,7 @@ class Think3DAgent:
         """Run one episode; never raises for model mistakes or model backend failures."""
         episode = Episode(
             task=task,
-            system_prompt=self._system_prompt(task, scene),
+            system_prompt=self._system_prompt(task),
             policy=self.policy.name,
             protocol=self.protocol,
             model_id=self.model.model_id,
@@ -148,7 +149,7 @@ class Think3DAgent:
     def _turn_cap(self) -> int:
         return self.max_turns if self.max_turns is not None else 2 * self.max_renders + 2
 
-    def _system_prompt(self, task: Task, scene: SceneSource) -> str:
+    def _system_prompt(self, task: Task) -> str:
         schema = json.dumps(self.tool.openai_schema(len(task.images)))
         return render_prompt(
             "system",
@@ -186,8 +187,7 @@ class Think3DAgent:
                     episode.steps.append(
                         ObservationStep(
                             call=call,
-                            text=f"Refused: the render budget of {self.max_renders} is "
-                            "used up; answer now.",
+                            text=refusal(self.max_renders),
                             error="budget exhausted",
                         )
                     )

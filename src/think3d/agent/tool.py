@@ -24,6 +24,7 @@ __all__ = [
     "ToolError",
     "ToolSpec",
     "caption",
+    "refusal",
     "validate_arguments",
 ]
 
@@ -200,6 +201,11 @@ def caption(render_number: int, args: RenderArgs) -> str:
         f"Render {render_number}: camera {args.camera}, {args.mode}, azimuth "
         f"{args.azimuth:g}°, elevation {args.elevation:g}°"
     )
+
+
+def refusal(max_renders: int) -> str:
+    """The observation for a call beyond the render budget (agent loop and RL alike)."""
+    return f"Refused: the render budget of {max_renders} is used up; answer now."
 
 
 def validate_arguments(

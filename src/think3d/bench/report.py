@@ -20,6 +20,7 @@ from typing import Any
 from think3d._io import atomic_write_bytes
 from think3d.bench.runner import read_results
 from think3d.bench.scoring import BLINK_CHANCE_ALWAYS_B, mean_std
+from think3d.bench.scoring import accuracy as percent
 from think3d.errors import InvalidInputError, MissingDependencyError
 
 __all__ = ["COLUMNS", "ReportTable", "build_table", "tool_use", "write_report"]
@@ -84,10 +85,10 @@ def _per_run_accuracy(rows: list[dict[str, Any]], benchmark: str) -> dict[int, d
         by_run[int(row["run"])][category].append(bool(row["correct"]))
     result: dict[int, dict[str, float]] = {}
     for run, categories in by_run.items():
-        accuracy = {c: 100.0 * sum(v) / len(v) for c, v in categories.items()}
+        accuracy = {c: percent(v) for c, v in categories.items()}
         if benchmark == "mindcube":
             every = [x for v in categories.values() for x in v]
-            accuracy["Overall"] = 100.0 * sum(every) / len(every)
+            accuracy["Overall"] = percent(every)
         if benchmark == "vsibench":
             levels = [accuracy[c] for c in _REL_DIR if c in accuracy]
             if levels:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs
-from think3d.agent.episode import Episode
+from think3d.agent.episode import Episode, ObservationStep
 from think3d.bench.samples import Sample
 from think3d.bench.scoring import score_answer
 from think3d.errors import Think3DError
@@ -210,7 +210,9 @@ def _episode_fields(episode: Episode, sample: Sample) -> dict[str, Any]:
         "correct": scored.correct and episode.status != "model_error",
         "views": views,
         "renders": len(views),
-        "invalid_calls": sum(1 for s in episode.steps if getattr(s, "error", None) not in (None,)),
+        "invalid_calls": sum(
+            1 for s in episode.steps if isinstance(s, ObservationStep) and s.error is not None
+        ),
         "tokens": {
             "prompt": episode.usage.prompt_tokens,
             "completion": episode.usage.completion_tokens,

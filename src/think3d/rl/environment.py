@@ -14,7 +14,7 @@ from typing import Any
 from PIL import Image
 
 from think3d.agent.prompts import render_prompt
-from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, ToolSpec, caption
+from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, ToolSpec, caption, refusal
 from think3d.agent.tool import validate_arguments as _validate
 from think3d.render import render_view as _render
 from think3d.scene import Scene, load_scene
@@ -59,7 +59,7 @@ class Think3DEnv:
     ) -> list[dict[str, Any]] | str:
         arguments = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
         if self.renders >= self._max_renders:
-            message = f"Refused: the render budget of {self._max_renders} is used up; answer now."
+            message = refusal(self._max_renders)
             self.log.append({"arguments": arguments, "valid": False, "error": message})
             return message
         checked = _validate(arguments, self._num_cameras(), spec=self._tool)
