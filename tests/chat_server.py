@@ -4,7 +4,9 @@ Each request takes the next script entry:
 
 * ``reply(content, tool_calls=...)``: a normal completion;
 * ``error(status, retry_after=None)``: an HTTP error (e.g. 429 with ``Retry-After``);
-* ``stall(seconds)``: wait before answering (the client's timeout fires first).
+* ``stall(seconds)``: wait before answering (the client's timeout fires first);
+* ``raw(payload, status=200)``: exactly these body bytes (malformed replies), with
+  ``content_length`` to announce more bytes than are sent (a body cut off in transit).
 
 Every request body is recorded, so tests can assert on exactly what the client sent.
 """
@@ -26,6 +28,8 @@ class Entry:
     status: int = 200
     retry_after: str | None = None
     seconds: float = 0.0
+    payload: bytes | None = None
+    content_length: int | None = None
 
 
 def reply(
@@ -83,6 +87,18 @@ def stall(seconds: float) -> Entry:
     return Entry("stall", seconds=seconds)
 
 
+def raw(
+    payload: bytes | str,
+    status: int = 200,
+    retry_after: str | None = None,
+    content_length: int | None = None,
+) -> Entry:
+    data = payload.encode() if isinstance(payload, str) else payload
+    return Entry(
+        "raw", status=status, retry_after=retry_after, payload=data, content_length=content_length
+    )
+
+
 class ChatServer:
     """``with ChatServer(script) as server: ... server.base_url ... server.requests``.
 
@@ -122,11 +138,13 @@ class ChatServer:
                 if entry.kind == "stall":
                     time.sleep(entry.seconds)
                     entry = reply("<answer>A</answer>")
-                payload = json.dumps(entry.body).encode()
+                payload = entry.payload if entry.payload is not None else json.dumps(entry.body)
+                payload = payload.encode() if isinstance(payload, str) else payload
+                length = entry.content_length if entry.content_length is not None else len(payload)
                 try:
-                    self.send_response(entry.status if entry.kind == "error" else 200)
+                    self.send_response(entry.status if entry.kind in ("error", "raw") else 200)
                     self.send_header("content-type", "application/json")
-                    self.send_header("content-length", str(len(payload)))
+                    self.send_header("content-length", str(length))
                     if entry.retry_after is not None:
                         self.send_header("retry-after", entry.retry_after)
                     self.end_headers()

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import json
+import os
 
 import jsonschema
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
 from think3d.errors import InvalidInputError
+
+EXAMPLES = int(os.environ.get("THINK3D_FUZZ_EXAMPLES", "40")) * 5
 
 
 def test_schema_is_valid_json_schema_and_matches_the_validator():
@@ -135,3 +140,53 @@ def test_every_sentence_the_model_reads_fits_its_views():
     assert paper.view_options.ego_fov_deg is None and paper.view_options.center == "mean"
     row2 = RENDER_VIEW.ablated("table3-row2")
     assert "anchored at camera 1" in row2.description and "Pick an anchor" not in row2.description
+
+
+HUGE = [
+    '{"camera": ' + "1" * 400 + ', "mode": "global", "azimuth": 0, "elevation": 0}',
+    '{"camera": ' + "1" * 5000 + ', "mode": "global", "azimuth": 0, "elevation": 0}',
+    '{"camera": 1, "mode": "global", "azimuth": 1e999, "elevation": 0}',
+    "[" * 5000 + "]" * 5000,
+    "[" * 100_000,
+    '{"camera": 1, "mode": "' + "x" * 1_000_000 + '", "azimuth": 0, "elevation": 0}',
+    {"camera": 10**400, "mode": "global", "azimuth": 0, "elevation": 0},
+    {"camera": 1, "mode": "global", "azimuth": -(10**400), "elevation": 0},
+]
+
+
+@pytest.mark.parametrize("raw", HUGE, ids=range(len(HUGE)))
+@pytest.mark.parametrize("name", ["render_view", ""])
+def test_huge_numbers_and_deep_nesting_are_tool_errors_with_a_bounded_echo(raw, name):
+    checked = validate_arguments(raw, 4, name)
+    assert isinstance(checked, ToolError) and len(checked.message) < 400
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=30),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=5)
+    ),
+    max_leaves=20,
+)
+near_arguments = st.fixed_dictionaries(
+    {},
+    optional={
+        "camera": json_values | st.integers(-(10**500), 10**500),
+        "mode": json_values | st.sampled_from(["global", "ego", " EGO ", "orbit"]),
+        "azimuth": json_values | st.floats(-400, 400),
+        "elevation": json_values | st.floats(-100, 100),
+    },
+)
+
+
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
+@given(arguments=near_arguments | json_values, as_text=st.booleans(), name=st.text(max_size=12))
+def test_property_any_arguments_are_render_args_or_a_bounded_tool_error(arguments, as_text, name):
+    raw = json.dumps(arguments) if as_text else arguments
+    for tool_name in ("render_view", "", name):
+        checked = validate_arguments(raw, 4, tool_name)
+        if isinstance(checked, RenderArgs):
+            assert 1 <= checked.camera <= 4 and checked.mode in ("global", "ego")
+            assert -180 <= checked.azimuth <= 180 and -90 <= checked.elevation <= 90
+        else:
+            assert isinstance(checked, ToolError) and len(checked.message) < 400

@@ -33,3 +33,18 @@ def test_the_tool_method_documents_the_senses_for_trl():
         n for n in dir(Think3DEnv) if not n.startswith("_") and callable(getattr(Think3DEnv, n))
     ]
     assert public == ["render_view", "reset"]  # TRL exposes every public method as a tool
+
+
+def test_hostile_arguments_are_error_observations_with_a_bounded_echo(room, tmp_path):
+    env = Think3DEnv(max_renders=2, render_size=64)
+    env.reset(scene=str(room.save(tmp_path / "room.npz")))
+    for arguments in (
+        {"camera": 10**400, "mode": "global", "azimuth": 0, "elevation": 0},
+        {"camera": 10**5000, "mode": "global", "azimuth": 0, "elevation": 0},
+        {"camera": 1, "mode": "x" * 1_000_000, "azimuth": 0, "elevation": 0},
+        {"camera": 1, "mode": "ego", "azimuth": 10**400, "elevation": float("nan")},
+        {"camera": [1], "mode": None, "azimuth": {}, "elevation": "9" * 100_000},
+    ):
+        message = env.render_view(**arguments)
+        assert isinstance(message, str) and message.startswith("Error:") and len(message) < 400
+    assert env.renders == 0 and all(len(repr(e)) < 1000 for e in env.log)

@@ -19,6 +19,7 @@ import re
 from collections.abc import Mapping
 from typing import Literal
 
+from think3d._json import parse_json
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, UserStep
 from think3d.agent.tool import ToolSpec
 from think3d.models.base import ImagePart, Message, ModelReply, TextPart, ToolCall
@@ -42,17 +43,16 @@ def read_tool_calls(
     calls = []
     for index, body in enumerate(_TOOL_CALL.findall(reply.text)):
         call_id = f"call_{step_index}_{index}"
-        try:
-            payload = json.loads(body)
-        except json.JSONDecodeError:
-            calls.append(ToolCall(id=call_id, name="", arguments=body))
-            continue
+        payload, _ = parse_json(body)
         if not isinstance(payload, dict):
             calls.append(ToolCall(id=call_id, name="", arguments=body))
             continue
         arguments = payload.get("arguments", payload.get("parameters", {}))
         text = arguments if isinstance(arguments, str) else json.dumps(arguments)
-        calls.append(ToolCall(id=call_id, name=str(payload.get("name", "")), arguments=text))
+        name = payload.get("name", "")
+        calls.append(
+            ToolCall(id=call_id, name=name if isinstance(name, str) else "", arguments=text)
+        )
     return tuple(calls)
 
 

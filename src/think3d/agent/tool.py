@@ -8,13 +8,14 @@ shown to the model; they never raise.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
+from think3d._json import parse_json
 from think3d.errors import InvalidInputError
 from think3d.geometry import AZIMUTH_RANGE, ELEVATION_RANGE, ViewMode, ViewOptions, scene_anchor
+from think3d.limits import MAX_ARGUMENT_CHARS, echo
 from think3d.render import RenderOptions, RenderResult, render_view_from
 from think3d.scene import Scene
 
@@ -319,41 +320,44 @@ def validate_arguments(
         f"call render_view with {camera_text}mode ({modes}), azimuth (-180 to 180) and "
         "elevation (-90 to 90)"
     )
+    if isinstance(raw, str) and len(raw) > MAX_ARGUMENT_CHARS:
+        return ToolError(
+            f"Error: the arguments are {len(raw):,} characters long (at most "
+            f"{MAX_ARGUMENT_CHARS:,}); {allowed}."
+        )
     if not name:  # text protocol: the <tool_call> body itself was not a JSON call
         detail = 'it has no "name"'
         if isinstance(raw, str):
-            try:
-                json.loads(raw)
-            except json.JSONDecodeError as exc:
-                detail = f"it is not valid JSON ({exc.msg} at character {exc.pos})"
+            _, problem = parse_json(raw)
+            if problem is not None:
+                detail = f"it is not valid JSON ({problem})"
         return ToolError(
             f'Error: the tool call could not be read: {detail}; write <tool_call>{{"name": '
             f'"render_view", "arguments": {{...}}}}</tool_call> and {allowed}.'
         )
     if name != RENDER_VIEW.name:
-        return ToolError(f"Error: unknown tool {name!r}; the only tool is render_view: {allowed}.")
+        return ToolError(
+            f"Error: unknown tool {echo(name)}; the only tool is render_view: {allowed}."
+        )
     arguments = raw
     if isinstance(raw, str):
-        try:
-            arguments = json.loads(raw) if raw.strip() else {}
-        except json.JSONDecodeError as exc:
-            return ToolError(
-                f"Error: the arguments are not valid JSON ({exc.msg} at "
-                f"character {exc.pos}); {allowed}."
-            )
+        arguments, problem = parse_json(raw) if raw.strip() else ({}, None)
+        if problem is not None:
+            return ToolError(f"Error: the arguments are not valid JSON ({problem}); {allowed}.")
     if not isinstance(arguments, dict):
         return ToolError(f"Error: the arguments must be a JSON object; {allowed}.")
     missing = [key for key in spec.arguments if key not in arguments]
     if missing:
         return ToolError(f"Error: missing argument(s) {', '.join(missing)}; {allowed}.")
-    extra = sorted(set(arguments) - set(spec.arguments))
+    extra = sorted(str(key)[:40] for key in set(arguments) - set(spec.arguments))
     if extra:
-        return ToolError(f"Error: unknown argument(s) {', '.join(extra)}; {allowed}.")
+        shown = ", ".join(extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
+        return ToolError(f"Error: unknown argument(s) {shown}; {allowed}.")
     camera = _number(arguments["camera"]) if spec.camera_choice else 1.0
     if camera is None or camera != int(camera):
         return ToolError(
             f"Error: camera must be an integer from 1 to {num_cameras}, got "
-            f"{arguments['camera']!r}."
+            f"{echo(arguments['camera'])}."
         )
     if not 1 <= camera <= num_cameras:
         return ToolError(
@@ -363,12 +367,14 @@ def validate_arguments(
     mode = arguments["mode"]
     mode = mode.strip().lower() if isinstance(mode, str) else mode
     if mode not in spec.modes:
-        return ToolError(f"Error: mode must be {modes}, got {arguments['mode']!r}.")
+        return ToolError(f"Error: mode must be {modes}, got {echo(arguments['mode'])}.")
     angles = {}
     for key, (low, high) in (("azimuth", AZIMUTH_RANGE), ("elevation", ELEVATION_RANGE)):
         value = _number(arguments[key])
         if value is None:
-            return ToolError(f"Error: {key} must be a number of degrees, got {arguments[key]!r}.")
+            return ToolError(
+                f"Error: {key} must be a number of degrees, got {echo(arguments[key])}."
+            )
         if not low <= value <= high:
             return ToolError(
                 f"Error: {key} {value:g} is out of range; use {low:g} to {high:g} degrees."
@@ -383,8 +389,13 @@ def _number(value: object) -> float | None:
     if isinstance(value, bool):
         return None
     if isinstance(value, int | float):
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an int past float range, e.g. 10**400
+            return None
     elif isinstance(value, str):
+        if len(value) > 64:  # no angle needs more; float() of a huge digit string is slow
+            return None
         try:
             number = float(value.strip().rstrip("°"))
         except ValueError:

@@ -11,18 +11,24 @@ from __future__ import annotations
 import email.utils
 import json
 import logging
+import math
 import time
 import uuid
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from think3d._json import parse_json
+from think3d._redact import RedactingFilter, redact_url
 from think3d.errors import MissingDependencyError, ModelError
+from think3d.limits import MAX_REPLY_CHARS, MAX_TOOL_CALLS, echo
 from think3d.models.base import Message, ModelReply, TextPart, ToolCall, Usage
 from think3d.models.retry import RetryPolicy, retry_delay
 
-__all__ = ["OpenAIChatModel", "to_wire"]
+__all__ = ["OpenAIChatModel", "parse_completion", "to_wire"]
 
 logger = logging.getLogger(__name__)
+for _client_logger in ("httpx", "httpx2", "openai"):  # they log request URLs at INFO/DEBUG
+    logging.getLogger(_client_logger).addFilter(RedactingFilter())
 
 
 def to_wire(message: Message) -> dict[str, Any]:
@@ -84,12 +90,12 @@ class OpenAIChatModel:
 
     @property
     def model_id(self) -> str:
-        return f"{self.model}@{self.client.base_url}"
+        return f"{self.model}@{redact_url(str(self.client.base_url))}"
 
     def settings(self) -> dict[str, Any]:
         return {
             "model": self.model,
-            "base_url": str(self.client.base_url),
+            "base_url": redact_url(str(self.client.base_url)),
             "temperature": self.temperature,
             "max_tokens": self.max_tokens,
             "timeout_s": _timeout_seconds(self.client.timeout),
@@ -119,7 +125,8 @@ class OpenAIChatModel:
         started = time.perf_counter()
         for attempt in range(1, self.retry.max_attempts + 1):
             try:
-                response = self.client.chat.completions.create(**request)
+                raw = self.client.chat.completions.with_raw_response.create(**request)
+                body = raw.http_response.content
                 break
             except transient as exc:
                 if attempt == self.retry.max_attempts:
@@ -138,39 +145,111 @@ class OpenAIChatModel:
                 self._sleep(delay)
             except openai.APIStatusError as exc:  # 4xx other than 429: not worth retrying
                 raise ModelError(f"{self.model}: {_describe(exc)}") from None
+            except openai.OpenAIError as exc:  # anything else the client refuses
+                raise ModelError(f"{self.model}: {_describe(exc)}") from None
         latency = time.perf_counter() - started
-        return _reply(response, latency, attempt)
+        try:
+            return parse_completion(body, latency, attempt)
+        except ModelError as exc:
+            raise ModelError(f"{self.model}: {exc}") from None
 
 
-def _reply(response: Any, latency: float, attempts: int) -> ModelReply:
-    if not getattr(response, "choices", None):
-        raise ModelError("the server returned no choices")
-    choice = response.choices[0]
-    message = choice.message
-    calls = tuple(
-        ToolCall(
-            id=call.id or f"call_{uuid.uuid4().hex[:12]}",  # some servers send no id
-            name=call.function.name or "",
-            arguments=_arguments_text(call.function.arguments),
+def parse_completion(body: bytes | str, latency_s: float = 0.0, attempts: int = 1) -> ModelReply:
+    """A Chat Completions response body as a :class:`ModelReply`: the one place where a
+    server's reply is read.
+
+    Anything that does not fit the schema (not a JSON object, no choices, a message that is
+    not an object, content that is not text, a tool call without a function, token counts
+    that are not counts) raises :class:`ModelError` with the reason; nothing else can escape.
+    Tool calls past :data:`~think3d.limits.MAX_TOOL_CALLS` are dropped (and logged).
+    """
+    document, problem = parse_json(body)
+    if problem is not None:
+        raise ModelError(f"the reply is not JSON ({problem})")
+    if not isinstance(document, dict):
+        raise ModelError("the reply is not a JSON object")
+    choices = document.get("choices")
+    if not isinstance(choices, list) or not choices:
+        raise ModelError("the reply has no choices")
+    choice = choices[0]
+    message = choice.get("message") if isinstance(choice, dict) else None
+    if not isinstance(message, dict):
+        raise ModelError("the reply's choice has no message object")
+    text = message.get("content")
+    if text is None:
+        text = ""
+    if not isinstance(text, str):
+        raise ModelError(f"message.content is a {type(text).__name__}, not text")
+    if len(text) > MAX_REPLY_CHARS:
+        raise ModelError(
+            f"message.content has {len(text):,} characters (at most {MAX_REPLY_CHARS:,})"
         )
-        for call in message.tool_calls or ()
-    )
-    usage = response.usage
+    finish_reason = choice.get("finish_reason")
     return ModelReply(
-        text=message.content or "",
-        tool_calls=calls,
-        usage=Usage(usage.prompt_tokens or 0, usage.completion_tokens or 0) if usage else Usage(),
-        latency_s=latency,
-        finish_reason=choice.finish_reason,
+        text=text,
+        tool_calls=_tool_calls(message.get("tool_calls")),
+        usage=_usage(document.get("usage")),
+        latency_s=latency_s,
+        finish_reason=finish_reason if isinstance(finish_reason, str) else None,
         attempts=attempts,
     )
+
+
+def _tool_calls(value: Any) -> tuple[ToolCall, ...]:
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise ModelError(f"message.tool_calls is a {type(value).__name__}, not a list")
+    if len(value) > MAX_TOOL_CALLS:
+        logger.warning(
+            "a reply made %d tool calls; keeping the first %d", len(value), MAX_TOOL_CALLS
+        )
+    calls = []
+    for index, call in enumerate(value[:MAX_TOOL_CALLS]):
+        function = call.get("function") if isinstance(call, dict) else None
+        if not isinstance(function, dict):
+            raise ModelError(f"tool call {index + 1} has no function object")
+        name = function.get("name")
+        call_id = call.get("id")
+        calls.append(
+            ToolCall(
+                # some servers send no id; a non-text one cannot be echoed back either
+                id=call_id
+                if isinstance(call_id, str) and call_id
+                else f"call_{uuid.uuid4().hex[:12]}",
+                name=name if isinstance(name, str) else "",
+                arguments=_arguments_text(function.get("arguments")),
+            )
+        )
+    return tuple(calls)
+
+
+def _usage(value: Any) -> Usage:
+    if value is None:
+        return Usage()
+    if not isinstance(value, dict):
+        raise ModelError(f"usage is a {type(value).__name__}, not an object")
+    counts = []
+    for key in ("prompt_tokens", "completion_tokens"):
+        count = value.get(key)
+        if count is None:
+            count = 0
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise ModelError(f"usage.{key} is {echo(count)}, not a token count")
+        counts.append(count)
+    return Usage(*counts)
 
 
 def _arguments_text(arguments: Any) -> str:
     """Arguments as JSON text; some OpenAI-compatible servers send an object instead."""
     if arguments is None:
         return ""
-    return arguments if isinstance(arguments, str) else json.dumps(arguments)
+    if isinstance(arguments, str):
+        return arguments
+    try:
+        return json.dumps(arguments)
+    except (ValueError, RecursionError):  # parsed once, too deep to write back
+        return "<unwritable arguments>"
 
 
 def _describe(exc: Exception) -> str:
@@ -188,10 +267,13 @@ def _retry_after(exc: Exception) -> float | None:
     if value is None:
         return None
     try:
-        return float(value)
-    except ValueError:
-        parsed = email.utils.parsedate_to_datetime(value)
-        return max(0.0, parsed.timestamp() - time.time()) if parsed else None
+        seconds = float(value)
+    except ValueError:  # an HTTP date, or something that is neither
+        try:
+            seconds = email.utils.parsedate_to_datetime(value).timestamp() - time.time()
+        except (TypeError, ValueError, IndexError, OverflowError):
+            return None  # unreadable: our own backoff decides
+    return max(0.0, seconds) if math.isfinite(seconds) else None
 
 
 def _timeout_seconds(timeout: Any) -> float | None:

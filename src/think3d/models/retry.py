@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,10 +35,10 @@ def retry_delay(
 ) -> float:
     """Seconds to wait before attempt ``attempt + 1`` (``attempt`` counts from 1).
 
-    The server's ``Retry-After`` wins when given (it knows its own limits); otherwise
+    The server's ``Retry-After`` wins when given (and finite) (it knows its own limits); otherwise
     ``base_delay * 2**(attempt - 1)`` with jitter, capped at ``max_delay``.
     """
-    if retry_after is not None:
+    if retry_after is not None and math.isfinite(retry_after):
         return min(max(retry_after, 0.0), policy.max_delay)
     delay = policy.base_delay * 2 ** (attempt - 1)
     return min(delay * (1 + policy.jitter * rng()), policy.max_delay)

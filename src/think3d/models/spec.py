@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from think3d._redact import redact_text
 from think3d.errors import InvalidInputError, MissingCredentialsError, MissingDependencyError
 from think3d.models.base import Model
 from think3d.models.retry import RetryPolicy
@@ -39,7 +40,7 @@ def parse_model_spec(spec: str) -> ModelSpec:
     backend, _, rest = spec.partition(":")
     if backend not in ("openai", "gemini", "hf") or not rest:
         raise InvalidInputError(
-            f"model: {spec!r} is not a model spec; use openai:MODEL, "
+            f"model: {redact_text(spec)!r} is not a model spec; use openai:MODEL, "
             "openai:MODEL@http://host:port/v1, gemini:MODEL or hf:REPO_OR_PATH"
         )
     model, _, base_url = rest.partition("@")

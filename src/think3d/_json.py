@@ -1,0 +1,78 @@
+"""The one checked JSON reader: text, files and JSONL from outside become values or one error.
+
+``json.loads`` raises more than ``JSONDecodeError`` on hostile text: ``ValueError`` for an
+integer over Python's 4,300-digit limit and ``RecursionError`` for deep nesting. Every reader
+of JSON that think3d did not write itself in this process goes through here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from think3d.errors import InvalidInputError
+
+__all__ = ["parse_json", "read_json", "read_jsonl"]
+
+
+def parse_json(text: str | bytes) -> tuple[Any, str | None]:
+    """``(value, None)``, or ``(None, why)`` when ``text`` is not JSON that Python can hold."""
+    try:
+        return json.loads(text), None
+    except json.JSONDecodeError as exc:
+        return None, f"{exc.msg} at character {exc.pos}"
+    except UnicodeDecodeError:
+        return None, "it is not UTF-8 text"
+    except ValueError:
+        return None, "a number has too many digits"
+    except RecursionError:
+        return None, "it is nested too deeply"
+
+
+def _read_text(path: Path, error: type[InvalidInputError]) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, not a file") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot be read ({exc.strerror or exc})") from None
+
+
+def read_json(
+    path: str | os.PathLike[str],
+    what: str = "JSON file",
+    error: type[InvalidInputError] = InvalidInputError,
+) -> dict[str, Any]:
+    """A JSON object from ``path``; anything else raises ``error`` naming the file."""
+    path = Path(path)
+    value, problem = parse_json(_read_text(path, error))
+    if problem is not None:
+        raise error(f"{path}: not a readable {what} ({problem})")
+    if not isinstance(value, dict):
+        raise error(f"{path}: not a readable {what} (the top level must be an object)")
+    return value
+
+
+def read_jsonl(
+    path: str | os.PathLike[str], error: type[InvalidInputError] = InvalidInputError
+) -> list[dict[str, Any]]:
+    """Every non-blank line of a JSONL file as an object; a bad line raises ``error`` naming
+    the file and its line number."""
+    path = Path(path)
+    rows = []
+    for number, line in enumerate(_read_text(path, error).splitlines(), start=1):
+        if not line.strip():
+            continue
+        value, problem = parse_json(line)
+        if problem is not None:
+            raise error(f"{path}:{number}: not valid JSON ({problem})")
+        if not isinstance(value, dict):
+            raise error(f"{path}:{number}: each line must be a JSON object")
+        rows.append(value)
+    return rows

@@ -1,0 +1,61 @@
+"""The limits think3d puts on what it reads, in one place (see docs/reliability.md).
+
+Anything from outside (a model, a server, a data set, a file) is bounded before it costs
+memory or time: an input past a limit is an error that names the limit, never an allocation
+of whatever size the input asked for. Functions that take such inputs accept a keyword to
+raise their limit where a user knows better (``load_scene(path, max_points=...)``).
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ECHO_CHARS",
+    "MAX_ARGUMENT_CHARS",
+    "MAX_IMAGE_PIXELS",
+    "MAX_RENDER_SIDE",
+    "MAX_REPLY_CHARS",
+    "MAX_SCENE_BYTES",
+    "MAX_SCENE_POINTS",
+    "MAX_TOOL_CALLS",
+    "echo",
+]
+
+MAX_IMAGE_PIXELS = 50_000_000
+"""Pixels of one input image (width × height), checked from its header before decoding
+(below Pillow's own 89M-pixel warning, so the limit is ours and stated)."""
+
+MAX_SCENE_POINTS = 10_000_000
+"""Points in one scene file (Pi3 on 32 frames at 518 px gives about 6M before filtering)."""
+
+MAX_SCENE_BYTES = 2 * 1024**3
+"""Uncompressed bytes of one scene file, as its zip directory declares them."""
+
+MAX_RENDER_SIDE = 4096
+"""Long side of a rendered image in pixels."""
+
+MAX_ARGUMENT_CHARS = 10_000
+"""Characters of one tool call's arguments (a real call needs under 100)."""
+
+MAX_REPLY_CHARS = 1_000_000
+"""Characters of one model reply's text (2,048 tokens are about 10,000)."""
+
+MAX_TOOL_CALLS = 16
+"""Tool calls read from one model reply; later ones are dropped."""
+
+ECHO_CHARS = 80
+"""Characters of a model's value repeated back in an error observation or a log line."""
+
+
+def echo(value: object, limit: int = ECHO_CHARS) -> str:
+    """``repr(value)``, cut to ``limit`` characters: what an error may repeat of an input.
+
+    Never raises, whatever the value (an int too long for ``repr``, an object whose
+    ``__repr__`` fails).
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        return f"<an integer of about {int(value.bit_length() * 0.30103) + 1} digits>"
+    try:
+        text = repr(value) if not isinstance(value, str) else repr(value[: limit + 1])
+    except Exception:  # a hostile __repr__; the type is still worth saying
+        return f"<a {type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
