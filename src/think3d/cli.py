@@ -6,6 +6,7 @@ wrong and how to fix it (exit code 2), never a traceback. ``THINK3D_DEBUG=1`` sh
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -23,9 +24,11 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from think3d._redact import redact_text
 from think3d.errors import Think3DError
 from think3d.geometry import ViewMode, ViewOptions
 from think3d.images import save_image
+from think3d.limits import MAX_RENDER_SIDE
 from think3d.render import RenderOptions, render_view
 from think3d.scene import load_scene
 from think3d.threads import default_threads, limit_threads
@@ -67,7 +70,9 @@ def render(
     ] = "global",
     azimuth: Annotated[float, typer.Option(help="Degrees in [-180, 180]; > 0: right.")] = 0.0,
     elevation: Annotated[float, typer.Option(help="Degrees in [-90, 90]; > 0: up/above.")] = 0.0,
-    size: Annotated[int, typer.Option(help="Long side of the output in pixels.")] = 512,
+    size: Annotated[
+        int, typer.Option(min=16, max=MAX_RENDER_SIDE, help="Long side of the output in pixels.")
+    ] = 512,
     zoom: Annotated[float, typer.Option(help="Global mode: scene scale s (> 1 zooms in).")] = 1.0,
     views: Annotated[
         str,
@@ -109,7 +114,9 @@ def render(
 def views(
     scene_path: SceneArgument,
     output_path: Annotated[Path, typer.Option("--output", "-o", help="Sheet image to write.")],
-    tile: Annotated[int, typer.Option(help="Long side of each view in pixels.")] = 256,
+    tile: Annotated[
+        int, typer.Option(min=16, max=MAX_RENDER_SIDE, help="Long side of each view in pixels.")
+    ] = 256,
     camera: Annotated[
         list[int] | None, typer.Option(help="Camera rows to include (repeatable; default all).")
     ] = None,
@@ -164,7 +171,7 @@ def reconstruct_command(
         Path, typer.Option("--output", "-o", help="Scene .npz to write.")
     ] = Path("scene.npz"),
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
-    frames: Annotated[int, typer.Option(help="Frames to sample from --video.")] = 7,
+    frames: Annotated[int, typer.Option(min=1, max=256, help="Frames to sample from --video.")] = 7,
     backend: Annotated[str, typer.Option(help="'pi3' (learned) or 'colmap' (classical).")] = "pi3",
     weights: Annotated[
         Path | None, typer.Option(help="Pi3 model.safetensors (else THINK3D_PI3_WEIGHTS / hub).")
@@ -222,11 +229,11 @@ def ask(
         str | None, typer.Option(help="API key (else OPENAI_API_KEY / GEMINI_API_KEY).")
     ] = None,
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
-    frames: Annotated[int, typer.Option(help="Frames to sample from --video.")] = 7,
+    frames: Annotated[int, typer.Option(min=1, max=256, help="Frames to sample from --video.")] = 7,
     scene: Annotated[
         Path | None, typer.Option(help="A precomputed scene (think3d reconstruct) to explore.")
     ] = None,
-    max_renders: Annotated[int, typer.Option(help="Render budget K.")] = 3,
+    max_renders: Annotated[int, typer.Option(min=0, max=64, help="Render budget K.")] = 3,
     policy: Annotated[
         str, typer.Option(help="think3d, no-tools, self-refine, fixed or random.")
     ] = "think3d",
@@ -431,9 +438,9 @@ def evaluate(
     policy: Annotated[
         str, typer.Option(help="think3d, no-tools, self-refine, fixed, random.")
     ] = "think3d",
-    runs: Annotated[int, typer.Option(help="Runs per sample.")] = 1,
+    runs: Annotated[int, typer.Option(min=1, help="Runs per sample.")] = 1,
     temperature: Annotated[float, typer.Option(help="Sampling temperature.")] = 0.0,
-    concurrency: Annotated[int, typer.Option(help="Episodes in flight.")] = 8,
+    concurrency: Annotated[int, typer.Option(min=1, max=1024, help="Episodes in flight.")] = 8,
     ablation: Annotated[
         str | None,
         typer.Option(help="A Table 3 row: table3-row1 (3D rec. only) ... table3-row4 (all)."),
@@ -442,10 +449,13 @@ def evaluate(
         str, typer.Option(help="'ours' or 'paper' (Eq. 3 about the mean, no back-off; Eq. 4).")
     ] = "ours",
     max_renders: Annotated[
-        int, typer.Option(help="Render budget K (paper: 3; 2 for GPT-4.1/Gemini on VSI/BLINK).")
+        int,
+        typer.Option(
+            min=0, max=64, help="Render budget K (paper: 3; 2 for GPT-4.1/Gemini on VSI/BLINK)."
+        ),
     ] = 3,
     protocol: Annotated[str | None, typer.Option(help="native or text.")] = None,
-    limit: Annotated[int | None, typer.Option(help="Only the first N samples.")] = None,
+    limit: Annotated[int | None, typer.Option(min=0, help="Only the first N samples.")] = None,
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
     backend: Annotated[str, typer.Option(help="Reconstruction backend.")] = "pi3",
     weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
@@ -462,9 +472,10 @@ def evaluate(
     """Evaluate a model on a benchmark: concurrent, resumable, every trajectory saved."""
     from think3d.agent import Policy, SceneSource, Think3DAgent
     from think3d.bench.datasets import load_benchmark
-    from think3d.bench.runner import run_eval
+    from think3d.bench.runner import RETRIED, failures, read_results, run_eval
     from think3d.models.spec import create_model, parse_model_spec
 
+    _check_finite(temperature=temperature, timeout=timeout, price_in=price_in, price_out=price_out)
     spec = parse_model_spec(model)
     chat = create_model(spec, api_key=api_key, timeout=timeout, temperature=temperature)
     tool = _tool(ablation, views)
@@ -514,10 +525,8 @@ def evaluate(
                 task, description=f"{benchmark} · {spec.model} · {tokens['n']:,} tokens{spent}"
             )
 
-        from think3d.bench.runner import read_results
-
         progress.update(
-            task, completed=len([r for r in read_results(out) if r.get("status") != "model_error"])
+            task, completed=len([r for r in read_results(out) if r.get("status") not in RETRIED])
         )
         run_eval(
             samples,
@@ -529,13 +538,21 @@ def evaluate(
             settings=settings,
             on_result=on_result,
         )
-    rows = read_results(out)
-    correct = sum(bool(r["correct"]) for r in rows)
+    wanted = {(s.id, r) for s in samples for r in range(runs)}
+    rows = [r for r in read_results(out) if (r["id"], int(r["run"])) in wanted]
+    correct = sum(bool(r.get("correct")) for r in rows)
     output.print(
         f"{len(rows)} results in {out / 'results.jsonl'}: {correct} correct "
         f"({100 * correct / max(1, len(rows)):.1f} %); `think3d report {out}` for "
         "tables"
     )
+    failed = failures(rows)
+    if failed:
+        counts = ", ".join(f"{status} {count}" for status, count in sorted(failed.items()))
+        raise Think3DError(
+            f"{sum(failed.values())} of {len(rows)} results failed ({counts}); the errors are in "
+            f"{out / 'results.jsonl'}; rerun the same command to retry them"
+        )
 
 
 @app.command()
@@ -767,6 +784,15 @@ def _tool(ablation: str | None, views: str):
     return RENDER_VIEW.ablated(ablation).with_views(views)
 
 
+def _check_finite(**values: float) -> None:
+    """Numbers from the command line that typer reads as floats but nothing can use (``nan``,
+    ``inf``, negative seconds or prices)."""
+    for name, value in values.items():
+        if not math.isfinite(value) or value < 0:
+            flag = "--" + name.replace("_", "-")
+            raise Think3DError(f"{flag}: must be a finite number ≥ 0, got {value}")
+
+
 def _view_mode(mode: str) -> ViewMode:
     if mode == "global":
         return "global"
@@ -789,19 +815,50 @@ def _progress() -> Progress:
 
 
 def main() -> None:
-    """Entry point of the ``think3d`` console script."""
+    """Entry point of the ``think3d`` console script.
+
+    Exit codes: 0 success; 2 a one-line error (bad input, missing file or key, usage, failed
+    samples); 1 an internal error (a bug: one line too, ``THINK3D_DEBUG=1`` for the traceback).
+    """
+    debug = bool(os.environ.get("THINK3D_DEBUG"))
     try:
-        app()  # typer reports usage errors itself (exit code 2)
-    except Think3DError as exc:
-        if os.environ.get("THINK3D_DEBUG"):
+        code = app(standalone_mode=False)
+    except typer.Exit as exc:  # a command that chose its code
+        raise SystemExit(exc.exit_code) from None
+    except (typer.Abort, KeyboardInterrupt):
+        _error("interrupted; rerun the same command to resume an evaluation")
+        raise SystemExit(130) from None
+    except typer.exceptions.TyperException as exc:  # usage: unknown option, value out of range
+        if debug:
             raise
-        console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        context = getattr(exc, "ctx", None)
+        command = f"{context.command_path} --help" if context else "think3d --help"
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        if not message.strip():  # no arguments at all: the help was printed
+            raise SystemExit(2) from None
+        _error(f"{redact_text(message)} (see `{command}`)")
         raise SystemExit(2) from None
-    except OSError as exc:
-        if os.environ.get("THINK3D_DEBUG"):
+    except (Think3DError, OSError) as exc:
+        if debug:
             raise
-        console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        _error(redact_text(str(exc)))
         raise SystemExit(2) from None
+    except Exception as exc:  # a bug: still one line, never a traceback
+        if debug:
+            raise
+        _error(
+            f"internal error ({type(exc).__name__}: {redact_text(str(exc))[:300]}); rerun with "
+            "THINK3D_DEBUG=1 for the traceback and report it"
+        )
+        raise SystemExit(1) from None
+    if isinstance(code, int) and code:  # standalone_mode=False returns --help's and Exit's code
+        raise SystemExit(code)
+
+
+def _error(message: str) -> None:
+    """One line on stderr: newlines in a message (from a file, a server) are flattened."""
+    flat = " ".join(message.split())
+    console.print(f"[bold red]error:[/] {flat}", highlight=False, soft_wrap=True, markup=True)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from typing import Literal
 import numpy as np
 
 from think3d.errors import InvalidInputError
+from think3d.limits import MAX_RENDER_SIDE
 from think3d.scene import Camera, Scene
 
 __all__ = [
@@ -405,6 +406,10 @@ def make_view_from(
         dims = (int(size[0]), int(size[1]))
         if min(dims) < 1:
             raise InvalidInputError(f"size: width and height must be ≥ 1, got {size}")
+    if max(dims) > MAX_RENDER_SIDE:  # 100,000 px would allocate tens of GiB
+        raise InvalidInputError(
+            f"size: at most {MAX_RENDER_SIDE} pixels a side (think3d.limits), got {dims}"
+        )
     if mode == "ego":
         return View(ego_camera(anchor, azimuth, elevation, dims, fov_deg=options.ego_fov_deg))
     if mode == "global":

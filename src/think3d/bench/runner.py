@@ -2,7 +2,9 @@
 
 Rerunning the same command skips every (sample, run) already recorded; a crash or Ctrl-C loses
 nothing finished (a torn last line is ignored and that job runs again). Episodes whose model
-backend failed are recorded (and count as wrong in reports) but are retried on the next run.
+backend failed (``model_error``), or that failed for any other reason (``error``: unreadable data,
+a failed reconstruction, a bug), are recorded (and count as wrong in reports) but are retried on
+the next run; one failing sample never stops the others.
 Every episode's trajectory is saved under ``trajectories/``. Reports are rebuilt from the JSONL
 alone.
 """
@@ -14,22 +16,27 @@ import logging
 import os
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from think3d._io import atomic_write_bytes, safe_name
 from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs
 from think3d.agent.episode import Episode, ObservationStep
 from think3d.bench.samples import Sample
 from think3d.bench.scoring import score_answer
-from think3d.errors import Think3DError
+from think3d.errors import InvalidInputError, Think3DError
+from think3d.limits import echo
 
-__all__ = ["EvalJob", "read_results", "run_eval"]
+__all__ = ["RETRIED", "EvalJob", "failures", "read_results", "run_eval"]
 
 logger = logging.getLogger(__name__)
 RESULTS = "results.jsonl"
+RETRIED = ("model_error", "error")
+"""Statuses of results that a rerun of the same evaluation tries again."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +62,11 @@ def read_results(folder: str | os.PathLike[str]) -> list[dict[str, Any]]:
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
             continue  # a line torn by a crash: its job runs again
     return list(latest.values())
+
+
+def failures(rows: Sequence[dict[str, Any]]) -> Counter[str]:
+    """How many results failed, by status (``model_error``, ``error``)."""
+    return Counter(str(r.get("status")) for r in rows if r.get("status") in RETRIED)
 
 
 class _Appender:
@@ -104,19 +116,39 @@ def run_eval(
     Returns:
         The lines written in this call.
     """
+    if runs < 1 or concurrency < 1:
+        raise InvalidInputError(f"runs and concurrency must be ≥ 1, got {runs} and {concurrency}")
+    repeated = [key for key, count in Counter(s.id for s in samples).items() if count > 1]
+    if repeated:
+        raise InvalidInputError(
+            f"sample ids must be unique: {len(repeated)} occur more than once (e.g. "
+            f"{echo(repeated[0])}); each (id, run) has one result"
+        )
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     if settings is not None:
-        (folder / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
+        atomic_write_bytes(folder / "config.json", (json.dumps(settings, indent=2) + "\n").encode())
     done = {
-        (r["id"], int(r["run"])) for r in read_results(folder) if r.get("status") != "model_error"
+        (r["id"], int(r["run"])) for r in read_results(folder) if r.get("status") not in RETRIED
     }
     jobs = [EvalJob(s, r) for r in range(runs) for s in samples if (s.id, r) not in done]
     appender = _Appender(folder / RESULTS)
     written: list[dict[str, Any]] = []
 
     def work(job: EvalJob) -> dict[str, Any]:
-        row = _run_job(job, agent, folder, scene_for)
+        started = time.perf_counter()
+        try:
+            row = _run_job(job, agent, folder, scene_for)
+        except Exception as exc:  # whatever it was, this sample fails and the others go on
+            logger.warning(
+                "%s run %d failed: %s: %s",
+                echo(job.sample.id),
+                job.run,
+                type(exc).__name__,
+                exc,
+                exc_info=bool(os.environ.get("THINK3D_DEBUG")),
+            )
+            row = _failed_row(job, agent, f"{type(exc).__name__}: {exc}", started)
         appender.append(row)
         return row
 
@@ -156,16 +188,6 @@ def _run_job(
 ) -> dict[str, Any]:
     sample = job.sample
     started = time.perf_counter()
-    base = {
-        "id": sample.id,
-        "run": job.run,
-        "benchmark": sample.benchmark,
-        "category": sample.category,
-        "answer": sample.answer,
-        "options": sample.options,
-        "policy": agent.policy.name,
-        "model": agent.model.model_id,
-    }
     try:
         images = sample.load_images()
         task = Task(
@@ -177,23 +199,42 @@ def _run_job(
         )
         episode = agent.run(task, scene_for(sample, images))
     except Think3DError as exc:  # data or reconstruction problems: recorded, counted wrong
-        logger.warning("%s run %d failed: %s", sample.id, job.run, exc)
-        return {
-            **base,
-            "status": "error",
-            "error": str(exc),
-            "output": "",
-            "prediction": None,
-            "method": "none",
-            "correct": False,
-            "seconds": {"total": time.perf_counter() - started},
-        }
-    trajectory = folder / "trajectories" / f"{_safe(sample.id)}__run{job.run}"
+        logger.warning("%s run %d failed: %s", echo(sample.id), job.run, exc)
+        return _failed_row(job, agent, str(exc), started)
+    # Named from the id, never by it: ids come from data sets (``../x``, ``a/b`` vs ``a_b``).
+    trajectory = folder / "trajectories" / f"{safe_name(sample.id)}__run{job.run}"
     episode.save(trajectory)
     return {
-        **base,
+        **_base_fields(job, agent),
         **_episode_fields(episode, sample),
         "trajectory": str(trajectory.relative_to(folder)),
+    }
+
+
+def _base_fields(job: EvalJob, agent: Think3DAgent) -> dict[str, Any]:
+    sample = job.sample
+    return {
+        "id": sample.id,
+        "run": job.run,
+        "benchmark": sample.benchmark,
+        "category": sample.category,
+        "answer": sample.answer,
+        "options": sample.options,
+        "policy": agent.policy.name,
+        "model": agent.model.model_id,
+    }
+
+
+def _failed_row(job: EvalJob, agent: Think3DAgent, error: str, started: float) -> dict[str, Any]:
+    return {
+        **_base_fields(job, agent),
+        "status": "error",
+        "error": error,
+        "output": "",
+        "prediction": None,
+        "method": "none",
+        "correct": False,
+        "seconds": {"total": time.perf_counter() - started},
     }
 
 
@@ -221,7 +262,3 @@ def _episode_fields(episode: Episode, sample: Sample) -> dict[str, Any]:
         "seconds": episode.seconds,
         "reconstruction": episode.reconstruction,
     }
-
-
-def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
