@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+import warnings
 from pathlib import Path
 from typing import Literal
 
@@ -13,8 +14,9 @@ from PIL import Image, UnidentifiedImageError
 from think3d._checks import check_array
 from think3d._io import atomic_write_bytes
 from think3d.errors import InvalidInputError
+from think3d.limits import MAX_IMAGE_PIXELS
 
-__all__ = ["ImageFormat", "encode_image", "load_image", "save_image"]
+__all__ = ["ImageFormat", "decode_image", "encode_image", "load_image", "save_image"]
 
 ImageFormat = Literal["jpeg", "png"]
 
@@ -44,13 +46,46 @@ def load_image(source: str | os.PathLike[str] | Image.Image | np.ndarray) -> np.
     if isinstance(source, Image.Image):
         return np.asarray(source.convert("RGB"))
     path = Path(source)
+    if not path.is_file():
+        raise InvalidInputError(f"{path}: no such image file")
+    return _decode(path, str(path))
+
+
+def decode_image(data: bytes, name: str = "image") -> np.ndarray:
+    """Encoded image bytes (from a data set's table, say) as ``(H, W, 3)`` uint8 RGB, with the
+    same checks as :func:`load_image`; ``name`` is what an error calls it."""
+    return _decode(io.BytesIO(data), name)
+
+
+def _decode(source: Path | io.BytesIO, name: str) -> np.ndarray:
+    """Decode with the pixel limit checked from the header, before any pixel is decoded.
+
+    Pillow's own guard warns at 89M pixels and raises at twice that; ours is lower and its
+    message says what the limit is.
+    """
     try:
-        with Image.open(path) as image:
-            return np.asarray(image.convert("RGB"))
-    except FileNotFoundError as exc:
-        raise InvalidInputError(f"{path}: no such image file") from exc
-    except (UnidentifiedImageError, OSError) as exc:
-        raise InvalidInputError(f"{path}: not a readable image ({exc})") from exc
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(source) as image:
+                pixels = image.width * image.height
+                if pixels > MAX_IMAGE_PIXELS:
+                    size = f"{image.width}x{image.height} = {pixels:,} pixels"
+                    raise InvalidInputError(_too_large(name, size))
+                return np.asarray(image.convert("RGB"))
+    except InvalidInputError:
+        raise
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
+        raise InvalidInputError(_too_large(name, str(exc).split(",")[0])) from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError) as exc:
+        # Pillow raises all of these for damaged files of one format or another.
+        raise InvalidInputError(f"{name}: not a readable image ({exc})") from None
+
+
+def _too_large(name: str, size: str) -> str:
+    return (
+        f"{name}: {size}; think3d reads images of at most {MAX_IMAGE_PIXELS:,} pixels "
+        "(think3d.limits.MAX_IMAGE_PIXELS)"
+    )
 
 
 def encode_image(image: np.ndarray, format: ImageFormat = "jpeg", *, quality: int = 90) -> bytes:

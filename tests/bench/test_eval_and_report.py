@@ -19,7 +19,6 @@ from think3d.bench.report import build_table, tool_use, write_report
 from think3d.bench.runner import read_results
 
 from ..chat_server import ChatServer, reply
-from .fixtures import mindcube_folder
 
 
 def responder(body):
@@ -41,17 +40,6 @@ def responder(body):
             ],
         )
     return reply(f"<answer>{'ABCD'[group % 4]}</answer>")
-
-
-@pytest.fixture
-def eval_env(tmp_path: Path, pinhole_pi3):
-    from safetensors.torch import save_file
-
-    weights = tmp_path / "pinhole.safetensors"
-    save_file({k: v.contiguous() for k, v in pinhole_pi3.state_dict().items()}, str(weights))
-    data = mindcube_folder(tmp_path / "mindcube", per_setting=4)
-    env = {**os.environ, "THINK3D_CACHE_DIR": str(tmp_path / "cache")}
-    return data, weights, env
 
 
 def eval_command(server, data, weights, out, limit=8):

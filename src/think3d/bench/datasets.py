@@ -8,8 +8,6 @@ respected), and otherwise fails with what to download where.
 
 from __future__ import annotations
 
-import io
-import json
 import os
 import re
 import zipfile
@@ -17,8 +15,12 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from think3d._io import inside, safe_name
+from think3d._json import read_jsonl
 from think3d.bench.samples import Sample, seeded_subset
 from think3d.errors import InvalidInputError, MissingDataError, MissingDependencyError
+from think3d.images import decode_image, save_image
+from think3d.limits import echo
 
 __all__ = [
     "BENCHMARKS",
@@ -207,8 +209,19 @@ def _mindcube(
         root = work
     table = _find(root, table_name)
     bases = [root, root / "data", table.parent, table.parent.parent]
-    lines = table.read_text(encoding="utf-8").splitlines()
-    items = [json.loads(line) for line in lines if line.strip()]
+    items = read_jsonl(table)
+    for number, item in enumerate(items, start=1):
+        where = f"{table}: item {number}"
+        _text(item, "id", where)
+        _text(item, "question", where)
+        _text(item, "gt_answer", where)
+        images = item.get("images")
+        if (
+            not isinstance(images, list)
+            or not images
+            or not all(isinstance(i, str) for i in images)
+        ):
+            raise InvalidInputError(f"{where}: 'images' must be a non-empty list of file names")
     if archive.is_file() and root != work:  # raw/*.jsonl beside a data.zip still zipped
         bases += [work, work / "data"]
         if items and _resolve(bases, items[0]["images"][0]) is None:
@@ -222,7 +235,10 @@ def _mindcube(
         for relative in item["images"]:
             path = _resolve(bases, relative)
             if path is None:
-                raise MissingDataError(f"MindCube image {relative} not found under {root}")
+                raise MissingDataError(
+                    f"MindCube image {echo(relative)} not found under {root} (nor outside it: "
+                    "image paths must stay inside the data folder)"
+                )
             images.append(str(path))
         options = parse_inline_options(item["question"])
         samples.append(
@@ -231,7 +247,7 @@ def _mindcube(
                 images=tuple(images),
                 question=item["question"],
                 options=options,
-                answer=str(item["gt_answer"]).strip().strip("().").upper(),
+                answer=item["gt_answer"].strip().strip("().").upper(),
                 category=setting or "uncounted",
                 source={"benchmark": "mindcube"},
                 options_in_question=bool(options),
@@ -251,10 +267,27 @@ def _extract_once(archive: Path, work: Path) -> None:
 
 
 def _resolve(bases: list[Path], relative: str) -> Path | None:
+    """The first ``base/relative`` that is a file inside its base (never ``../`` out of it)."""
     for base in bases:
-        if (base / relative).is_file():
-            return base / relative
+        try:
+            path = inside(base, relative)
+        except InvalidInputError:
+            continue
+        if path.is_file():
+            return path
     return None
+
+
+def _text(row: Any, key: str, where: str) -> str:
+    """A data set's field that must be text (numbers, as some tables store ids, are read as
+    text); anything else names the row and the field."""
+    value = row.get(key) if isinstance(row, dict) else None
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        value = str(value)
+        row[key] = value
+    if not isinstance(value, str):
+        raise InvalidInputError(f"{where}: field {key!r} must be text, got {echo(value)}")
+    return value
 
 
 def _blink(root: Path, work: Path) -> list[Sample]:
@@ -266,25 +299,30 @@ def _blink(root: Path, work: Path) -> list[Sample]:
     images_dir = work / "images"
     images_dir.mkdir(parents=True, exist_ok=True)
     samples = []
-    for row in table:
+    for number, row in enumerate(table, start=1):
+        where = f"BLINK Multi-view row {number}"
+        idx, prompt, answer = (_text(row, key, where) for key in ("idx", "prompt", "answer"))
         paths = []
         for key in ("image_1", "image_2", "image_3", "image_4"):
             image = row.get(key)
             if not image:
                 continue
-            path = images_dir / f"{row['idx']}_{key}.png"
+            # Named from idx, never by it: idx="../../x" must not choose where files go.
+            path = images_dir / f"{safe_name(idx)}_{key}.png"
             if not path.is_file():
-                _save_image_bytes(image, path)
+                _save_image_bytes(image, path, f"{where} ({key})")
             paths.append(str(path))
-        choices = list(row.get("choices") or [])
+        choices = row.get("choices") or []
+        if not isinstance(choices, list | tuple):
+            raise InvalidInputError(f"{where}: 'choices' must be a list, got {echo(choices)}")
         options = {chr(ord("A") + k): str(c) for k, c in enumerate(choices)}
         samples.append(
             Sample(
-                id=row["idx"],
+                id=idx,
                 images=tuple(paths),
-                question=row["prompt"],
+                question=prompt,
                 options=options,
-                answer=str(row["answer"]).strip("() ").upper(),
+                answer=answer.strip("() ").upper(),
                 category="Multi-view",
                 source={"benchmark": "blink"},
                 options_in_question=True,  # BLINK's prompt lists "(A) left" "(B) right"
@@ -293,12 +331,11 @@ def _blink(root: Path, work: Path) -> list[Sample]:
     return samples
 
 
-def _save_image_bytes(image: Any, path: Path) -> None:
-    from PIL import Image
-
-    data = image["bytes"] if isinstance(image, dict) else image
-    with Image.open(io.BytesIO(data)) as decoded:
-        decoded.convert("RGB").save(path)
+def _save_image_bytes(image: Any, path: Path, name: str) -> None:
+    data = image.get("bytes") if isinstance(image, dict) else image
+    if not isinstance(data, bytes):
+        raise InvalidInputError(f"{name}: not image bytes")
+    save_image(decode_image(data, name), path)
 
 
 def _read_table(paths: list[Path], root: Path) -> list[dict[str, Any]]:
@@ -312,7 +349,10 @@ def _read_table(paths: list[Path], root: Path) -> list[dict[str, Any]]:
         ) from exc
     rows: list[dict[str, Any]] = []
     for path in paths:
-        rows += pq.read_table(path).to_pylist()
+        try:
+            rows += pq.read_table(path).to_pylist()
+        except Exception as exc:  # pyarrow raises its own types for a damaged file
+            raise InvalidInputError(f"{path}: not a readable parquet table ({exc})") from None
     return rows
 
 
@@ -326,14 +366,16 @@ def _vsi_rows(root: Path) -> list[dict[str, Any]]:
     elif (root / "test.parquet").is_file():
         rows = _read_table([root / "test.parquet"], root)
     elif (root / "test.jsonl").is_file():
-        lines = (root / "test.jsonl").read_text(encoding="utf-8").splitlines()
-        rows = [json.loads(line) for line in lines if line.strip()]
+        rows = read_jsonl(root / "test.jsonl")
     else:
         raise MissingDataError(
             f"{root}: VSI-Bench's question table (test-00000-of-00001.parquet, test.parquet or "
             "test.jsonl) is not there; is this the right --data-dir?"
         )
-    counts = Counter(str(row["id"]) for row in rows)
+    for number, row in enumerate(rows, start=1):
+        for key in ("id", "question_type", "question", "ground_truth", "dataset", "scene_name"):
+            _text(row, key, f"VSI-Bench row {number}")
+    counts = Counter(row["id"] for row in rows)
     repeated = [key for key, count in counts.items() if count > 1]
     if repeated:
         raise InvalidInputError(
@@ -351,7 +393,10 @@ def _vsibench(root: Path, work: Path) -> list[Sample]:
         if category is None:
             continue  # numeric and other tasks are not in the paper's tiny subset
         options = {}
-        for text in row.get("options") or []:
+        listed = row.get("options") or []
+        if not isinstance(listed, list | tuple):
+            raise InvalidInputError(f"VSI-Bench {row['id']}: 'options' must be a list")
+        for text in listed:
             letter, _, rest = str(text).partition(".")
             options[letter.strip()] = rest.strip()
         video = _vsi_video(root, work, row["dataset"], row["scene_name"])
@@ -387,22 +432,26 @@ def _frame_sampler(video: Path):
 
 def _vsi_video(root: Path, work: Path, dataset: str, scene: str) -> Path:
     """The scene's mp4, from ``root/<dataset>/<scene>.mp4`` or extracted from ``<dataset>.zip``."""
-    direct = root / dataset / f"{scene}.mp4"
-    if direct.is_file():
+    # Read only inside the data folder; extract under names derived from the fields, never
+    # chosen by them (scene_name="../../x" must not pick where the video is written).
+    direct = _resolve([root], f"{dataset}/{scene}.mp4")
+    if direct is not None:
         return direct
-    target = work / dataset / f"{scene}.mp4"
+    target = work / "videos" / safe_name(dataset) / f"{safe_name(scene)}.mp4"
     if target.is_file():
         return target
-    archive = root / f"{dataset}.zip"
+    archive = inside(root, f"{dataset}.zip")
     if not archive.is_file():
-        raise MissingDataError(f"VSI-Bench video {dataset}/{scene}.mp4 not found in {root}")
+        raise MissingDataError(
+            f"VSI-Bench video {echo(dataset)}/{echo(scene)}.mp4 not found in {root}"
+        )
     with zipfile.ZipFile(archive) as bundle:
         member = next(
             (n for n in bundle.namelist() if n.endswith(f"/{scene}.mp4") or n == f"{scene}.mp4"),
             None,
         )
         if member is None:
-            raise MissingDataError(f"{archive} has no {scene}.mp4")
+            raise MissingDataError(f"{archive} has no {echo(scene)}.mp4")
         target.parent.mkdir(parents=True, exist_ok=True)
         temporary = target.with_suffix(".part")
         with bundle.open(member) as source, temporary.open("wb") as sink:
