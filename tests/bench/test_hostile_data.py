@@ -62,7 +62,7 @@ def test_vsi_scene_and_dataset_never_choose_where_videos_are_written(tmp_path: P
         row["scene_name"] = "../../../escaped/scene"
     pq.write_table(pa.Table.from_pylist(table), data / "test-00000-of-00001.parquet")
     with zipfile.ZipFile(data / "arkitscenes.zip", "w") as bundle:
-        bundle.write(video, "arkitscenes/../../../escaped/scene.mp4")
+        bundle.writestr("arkitscenes/../../../escaped/scene.mp4", video.read_bytes())
     work = tmp_path / "sandbox" / "work"
     samples = load_benchmark("vsibench", "all", data, work_dir=work)
     videos = {Path(s.source["video"]).resolve() for s in samples}
