@@ -15,6 +15,7 @@ import functools
 import io
 import json
 import os
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,9 @@ import numpy as np
 
 from think3d._checks import check_array
 from think3d._io import atomic_open, atomic_write_bytes
+from think3d._json import parse_json
 from think3d.errors import InvalidInputError, SceneFileError
+from think3d.limits import MAX_SCENE_BYTES, MAX_SCENE_POINTS, echo
 
 __all__ = ["SCENE_FORMAT_VERSION", "Camera", "Scene", "load_scene", "scene_from_rgbd"]
 
@@ -366,24 +369,38 @@ class Scene:
 _REQUIRED_FIELDS = ("points", "colors", "K", "c2w", "image_size")
 
 
-def load_scene(path: str | os.PathLike[str]) -> Scene:
+def load_scene(path: str | os.PathLike[str], *, max_points: int = MAX_SCENE_POINTS) -> Scene:
     """Read and validate a scene ``.npz`` written by :meth:`Scene.save`.
 
+    Args:
+        path: the file.
+        max_points: refuse scenes with more points (checked from the array headers, before
+            anything is decompressed): a 400 KB file can hold 25M points of one color.
+
     Raises:
-        SceneFileError: the file is missing or unreadable, a field is absent, has the wrong
-            shape or holds NaN/inf; the message names the file and the field.
+        SceneFileError: the file is missing or unreadable, too large, a field is absent, has
+            the wrong shape or type, or holds NaN/inf; the message names the file and field.
     """
     path = Path(path)
     if not path.is_file():
         raise SceneFileError(f"{path}: no such scene file (make one with `think3d demo-scene`)")
     try:
-        data = dict(np.load(io.BytesIO(path.read_bytes()), allow_pickle=False))
-    except Exception as exc:  # numpy raises many types for a damaged zip
-        raise SceneFileError(f"{path}: not a readable scene .npz ({exc})") from exc
+        raw = path.read_bytes()
+        _check_scene_size(io.BytesIO(raw), max_points)
+        data = dict(np.load(io.BytesIO(raw), allow_pickle=False))
+    except SceneFileError as exc:
+        raise SceneFileError(f"{path}: {exc}") from None
+    except Exception as exc:  # numpy and zipfile raise many types for a damaged file
+        raise SceneFileError(f"{path}: not a readable scene .npz ({exc})") from None
     missing = [name for name in _REQUIRED_FIELDS if name not in data]
     if missing:
         raise SceneFileError(f"{path}: missing field(s) {', '.join(missing)}")
-    version = int(data.get("format_version", SCENE_FORMAT_VERSION))
+    stored = np.asarray(data.get("format_version", SCENE_FORMAT_VERSION))
+    if stored.shape != () or stored.dtype.kind not in "iu":
+        raise SceneFileError(
+            f"{path}: format_version must be one integer, got {echo(stored.tolist())}"
+        )
+    version = int(stored)
     if version > SCENE_FORMAT_VERSION:
         raise SceneFileError(
             f"{path}: format_version {version} is newer than this think3d "
@@ -400,10 +417,9 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
             Camera.from_c2w(intrinsics[k], c2w[k], int(sizes[k, 0]), int(sizes[k, 1]))
             for k in range(dims["T"])
         )
-        try:
-            source = json.loads(str(data["source"])) if "source" in data else {}
-        except json.JSONDecodeError as exc:
-            raise SceneFileError(f"source: not valid JSON metadata ({exc})") from exc
+        source, problem = parse_json(str(data["source"])) if "source" in data else ({}, None)
+        if problem is not None or not isinstance(source, dict):
+            raise SceneFileError(f"source: not a JSON object of metadata ({problem})")
         return Scene(
             points=check_array("points", data["points"], ("N", 3), error=SceneFileError),
             colors=data["colors"],
@@ -413,8 +429,38 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         )
     except SceneFileError as exc:
         raise SceneFileError(f"{path}: {exc}") from exc
-    except (InvalidInputError, ValueError) as exc:
+    except (InvalidInputError, ValueError, TypeError, IndexError, OverflowError) as exc:
         raise SceneFileError(f"{path}: {exc}") from exc
+
+
+def _check_scene_size(source: io.BytesIO, max_points: int) -> None:
+    """Refuse a scene whose arrays are too large, reading only the zip directory and each
+    array's ``.npy`` header (a few bytes decompressed per array)."""
+    with zipfile.ZipFile(source) as bundle:
+        members = bundle.infolist()
+        declared = sum(member.file_size for member in members)
+        if declared > MAX_SCENE_BYTES:
+            raise SceneFileError(
+                f"its arrays would take {declared / 1e9:.1f} GB (at most "
+                f"{MAX_SCENE_BYTES / 1e9:.1f} GB, think3d.limits.MAX_SCENE_BYTES)"
+            )
+        for member in members:
+            if member.filename not in ("points.npy", "colors.npy", "conf.npy"):
+                continue
+            with bundle.open(member) as handle:
+                major, _ = np.lib.format.read_magic(handle)
+                read_header = (
+                    np.lib.format.read_array_header_1_0
+                    if major == 1
+                    else np.lib.format.read_array_header_2_0
+                )
+                shape, _, _ = read_header(handle)
+            count = int(shape[0]) if shape else 0
+            if count > max_points:
+                raise SceneFileError(
+                    f"{member.filename[:-4]}: {count:,} points, more than the limit of "
+                    f"{max_points:,} (load_scene(..., max_points=N) to allow more)"
+                )
 
 
 def scene_from_rgbd(

@@ -122,3 +122,79 @@ def test_unknown_backend_lists_the_known_ones():
 
     with pytest.raises(InvalidInputError, match="colmap, pi3"):
         reconstruct(images(), "vggt", cache=False)
+
+
+def _rewrite(path: Path, **fields) -> None:
+    data = dict(np.load(path))
+    np.savez(path, **{**data, **fields})
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda p: _rewrite(p, format_version=np.array([1, 2])),
+        lambda p: _rewrite(p, format_version=np.array("one")),
+        lambda p: _rewrite(p, format_version=np.array(99)),
+        lambda p: _rewrite(p, points=np.zeros((3, 2), np.float32)),
+        lambda p: _rewrite(p, source=np.array("[1, 2")),
+        lambda p: p.write_bytes(b"PK\x03\x04" + bytes(100)),
+        lambda p: p.write_bytes(b""),
+    ],
+    ids=["version-array", "version-string", "version-newer", "shape", "source", "zip", "empty"],
+)
+def test_any_unreadable_entry_is_discarded_and_rebuilt(damage, tmp_path: Path, caplog):
+    backend, cache = FlatBackend(), SceneCache(tmp_path)
+    first = reconstruct(images(), backend, cache=cache)
+    damage(cache.path(first.key))
+    for _ in range(2):  # rebuilt once, then a hit again: the bad entry does not stick
+        again = reconstruct(images(), backend, cache=cache)
+    assert backend.calls == 2 and again.cache_hit
+    assert "discarding an unreadable cache entry" in caplog.text
+
+
+def test_a_folder_where_an_entry_should_be_is_replaced(tmp_path: Path):
+    backend, cache = FlatBackend(), SceneCache(tmp_path)
+    key = reconstruct(images(), backend, cache=False).key
+    (cache.path(key) / "inner").mkdir(parents=True)
+    first = reconstruct(images(), backend, cache=cache)
+    assert not first.cache_hit and cache.path(key).is_file()
+    assert reconstruct(images(), backend, cache=cache).cache_hit
+
+
+def test_a_read_only_cache_returns_the_reconstruction_uncached(tmp_path: Path, caplog):
+    import os
+
+    root = tmp_path / "cache"
+    root.mkdir()
+    root.chmod(0o500)
+    try:
+        if os.access(root, os.W_OK):  # root ignores permissions: make writing fail otherwise
+            root.chmod(0o700)
+            (root / "scenes").write_text("a file where the folder should be")
+        backend = FlatBackend()
+        result = reconstruct(images(), backend, cache=SceneCache(root))
+    finally:
+        root.chmod(0o700)
+    assert not result.cache_hit and result.scene.num_points == 2 * 12 * 16
+    assert "could not write the reconstruction cache" in caplog.text
+
+
+def test_load_scene_refuses_more_points_than_its_limit_before_decompressing(tmp_path: Path):
+    from think3d.errors import SceneFileError
+
+    scene = reconstruct(images(), FlatBackend(), cache=False).scene
+    path = tmp_path / "many.npz"
+    data = dict(np.load(scene.save(tmp_path / "s.npz")))
+    many = 25_000_000
+    np.savez_compressed(
+        path,
+        **{
+            **data,
+            "points": np.zeros((many, 3), np.float32),
+            "colors": np.zeros((many, 3), np.uint8),
+        },
+    )
+    assert path.stat().st_size < 2_000_000  # a small file that would take 400 MB
+    with pytest.raises(SceneFileError, match="25,000,000 points, more than the limit"):
+        load_scene(path)
+    assert load_scene(path, max_points=many).num_points == many

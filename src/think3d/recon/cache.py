@@ -2,8 +2,10 @@
 
 Key: SHA-256 of the ordered decoded image pixels (with their shapes), the backend, its weights
 id and the settings. Entries are scene ``.npz`` files written atomically (temporary file, then
-rename), so two processes writing one key race harmlessly. An entry that fails to load, or
-whose stored key differs, is deleted and rebuilt, never returned.
+rename), so two processes writing one key race harmlessly. An entry that fails to load for
+any reason (damaged, a bad ``format_version``, a folder in its place), or whose stored key
+differs, is deleted and rebuilt, never returned. A cache that cannot be written (read-only, disk
+full) costs only the caching: the finished reconstruction is returned uncached, with a warning.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -64,22 +67,27 @@ class SceneCache:
         return self.root / "scenes" / key[:2] / f"{key}.npz"
 
     def get(self, key: str) -> Scene | None:
-        """The cached scene, or ``None`` when absent or corrupt (a corrupt entry is removed)."""
+        """The cached scene, or ``None`` when absent or unreadable (such an entry is removed)."""
         path = self.path(key)
-        if not path.is_file():
+        if not path.exists() and not path.is_symlink():
             return None
         try:
+            if not path.is_file():
+                raise SceneFileError(f"{path}: not a file")
             scene = load_scene(path)
             if scene.source.get("cache_key") != key:
                 raise SceneFileError(f"{path}: stored key does not match")
-        except SceneFileError as exc:
-            logger.warning("discarding a corrupt cache entry: %s", exc)
-            path.unlink(missing_ok=True)
+        except (SceneFileError, OSError) as exc:
+            logger.warning("discarding an unreadable cache entry: %s", exc)
+            _remove(path)
             return None
         return scene
 
     def put(self, key: str, scene: Scene) -> Scene:
-        """Store ``scene`` (with ``cache_key`` in its source) and return what was stored."""
+        """Store ``scene`` (with ``cache_key`` in its source) and return what was stored.
+
+        When the cache cannot be written, the scene is returned all the same (logged).
+        """
         stored = Scene(
             points=scene.points,
             colors=scene.colors,
@@ -87,5 +95,26 @@ class SceneCache:
             conf=scene.conf,
             source={**scene.source, "cache_key": key},
         )
-        stored.save(self.path(key))
+        path = self.path(key)
+        try:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            stored.save(path)
+        except OSError as exc:
+            logger.warning(
+                "could not write the reconstruction cache (%s); the scene is used uncached. Set "
+                "THINK3D_CACHE_DIR to a writable folder to keep reconstructions",
+                exc.strerror or exc,
+            )
         return stored
+
+
+def _remove(path: Path) -> None:
+    """Delete a cache entry, whatever it is (a file, a link, a folder); never raises."""
+    try:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
+    except OSError as exc:
+        logger.warning("could not remove the cache entry %s: %s", path, exc.strerror or exc)
