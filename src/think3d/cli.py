@@ -6,6 +6,7 @@ wrong and how to fix it (exit code 2), never a traceback. ``THINK3D_DEBUG=1`` sh
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -342,19 +343,15 @@ def score(
     ] = None,
 ) -> None:
     """Re-score model outputs produced anywhere, without running a model."""
-    import json as json_module
     from collections import Counter
 
+    from think3d._json import read_jsonl
+    from think3d.bench.datasets import BENCHMARKS
     from think3d.bench.scoring import accuracy, normalize_options, score_answer
 
-    try:
-        rows = [
-            json_module.loads(line) for line in predictions.read_text().splitlines() if line.strip()
-        ]
-    except (OSError, ValueError) as exc:
-        raise Think3DError(f"{predictions}: not a readable JSONL file ({exc})") from None
-    if not all(isinstance(row, dict) for row in rows):
-        raise Think3DError(f"{predictions}: every line must be a JSON object")
+    if benchmark not in BENCHMARKS:
+        raise Think3DError(f"--benchmark: {benchmark!r}; use one of {', '.join(BENCHMARKS)}")
+    rows = read_jsonl(predictions)
     known: dict = {}
     if any("answer" not in row for row in rows):
         from think3d.bench.datasets import load_benchmark
@@ -369,17 +366,23 @@ def score(
         }
     scored_rows = []
     for number, row in enumerate(rows, start=1):
-        sample = known.get(row.get("id"))
+        where = f"{predictions}:{number}"
+        sample_id = row.get("id")
+        sample = known.get(sample_id) if isinstance(sample_id, str | int) else None
         answer = row.get("answer") or (sample.answer if sample else None)
         if answer is None:
-            raise Think3DError(f"{row.get('id')}: no answer in the file or the data set")
+            raise Think3DError(f"{where}: no answer in the file or the data set")
+        output_text = row.get("output")
+        category = row.get("category") or (sample.category if sample else "all")
+        for name, value in (("answer", answer), ("output", output_text), ("category", category)):
+            if value is not None and not isinstance(value, str | int | float):
+                raise Think3DError(f"{where}: {name} must be text, got {type(value).__name__}")
         try:
             options = normalize_options(row.get("options")) or (sample.options if sample else {})
         except Think3DError as exc:
-            raise Think3DError(f"{predictions}:{number}: {exc}") from None
-        category = row.get("category") or (sample.category if sample else "all")
+            raise Think3DError(f"{where}: {exc}") from None
         result = score_answer(
-            str(row.get("output") or ""),
+            str(output_text or ""),
             str(answer).strip("() "),
             benchmark,
             options,
@@ -390,7 +393,7 @@ def score(
             {
                 **row,
                 "answer": str(answer).strip("() ").upper(),
-                "category": category,
+                "category": str(category),
                 "prediction": result.prediction,
                 "method": result.method,
                 "correct": result.correct,
@@ -399,7 +402,7 @@ def score(
     target = output_path or predictions.with_suffix(".scored.jsonl")
     from think3d._io import atomic_write_bytes
 
-    atomic_write_bytes(target, "".join(json_module.dumps(r) + "\n" for r in scored_rows).encode())
+    atomic_write_bytes(target, "".join(json.dumps(r) + "\n" for r in scored_rows).encode())
     table = Table(title=f"{benchmark}: {len(scored_rows)} outputs")
     for column in ("category", "n", "accuracy %", "unparsed"):
         table.add_column(column)

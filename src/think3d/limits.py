@@ -17,6 +17,7 @@ __all__ = [
     "MAX_SCENE_BYTES",
     "MAX_SCENE_POINTS",
     "MAX_TOOL_CALLS",
+    "bounded",
     "echo",
 ]
 
@@ -59,3 +60,15 @@ def echo(value: object, limit: int = ECHO_CHARS) -> str:
     except Exception:  # a hostile __repr__; the type is still worth saying
         return f"<a {type(value).__name__}>"
     return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def bounded(value: object, limit: int = ECHO_CHARS) -> object:
+    """``value`` itself when it is a small JSON scalar (kept for logs and analysis), else its
+    bounded :func:`echo`: what a record may keep of an input."""
+    if value is None or isinstance(value, bool | float):
+        return value
+    if isinstance(value, int) and value.bit_length() <= 64:
+        return value
+    if isinstance(value, str) and len(value) <= limit:
+        return value
+    return echo(value, limit)

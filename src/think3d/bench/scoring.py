@@ -30,7 +30,6 @@ MRA (VSI's numeric metric), as its code computes it: the mean over θ in
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import statistics
@@ -39,8 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from think3d._json import parse_json
 from think3d.answers import parse_choice
 from think3d.errors import InvalidInputError
+from think3d.limits import echo
 
 __all__ = [
     "BLINK_CHANCE_ALWAYS_B",
@@ -180,19 +181,18 @@ def normalize_options(value: object) -> dict[str, str]:
     if value is None or value == "":
         return {}
     if isinstance(value, str):
-        try:
-            value = json.loads(value)
-        except ValueError:
+        value, problem = parse_json(value)
+        if problem is not None:
             raise InvalidInputError(
-                f"options: {value[:80]!r} is neither a JSON list nor a JSON object"
+                f"options: neither a JSON list nor a JSON object ({problem})"
             ) from None
     if isinstance(value, Mapping):
         options = {}
         for letter, text in value.items():
             if not (isinstance(letter, str) and re.fullmatch(r"[A-Za-z]", letter.strip())):
-                raise InvalidInputError(f"options: key {letter!r} is not an option letter")
+                raise InvalidInputError(f"options: key {echo(letter)} is not an option letter")
             if not isinstance(text, str | int | float) or isinstance(text, bool):
-                raise InvalidInputError(f"options: option {letter!r} is not text: {text!r}")
+                raise InvalidInputError(f"options: option {echo(letter)} is not text: {echo(text)}")
             options[letter.strip().upper()] = str(text)
         return options
     if isinstance(value, list | tuple):
@@ -237,7 +237,7 @@ def extract_answer(
             default on for BLINK only (in place of its official LLM step).
     """
     if benchmark not in _OFFICIAL:
-        raise InvalidInputError(f"benchmark: {benchmark!r}; use one of {', '.join(_OFFICIAL)}")
+        raise InvalidInputError(f"benchmark: {echo(benchmark)}; use one of {', '.join(_OFFICIAL)}")
     text = text or ""
     letters = [k.upper() for k in options] or list("ABCDEF")
     parsed = parse_choice(text, options if options else letters)

@@ -22,12 +22,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, ToolSpec
 from think3d.errors import InvalidInputError
+from think3d.limits import MAX_RENDER_SIDE, echo
 
 __all__ = ["SOURCES", "BatchPlan", "RLConfig", "load_config"]
 
@@ -138,10 +141,25 @@ class RLConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        _check_types(self)
+        for name in (
+            "num_generations",
+            "global_batch_size",
+            "gradient_accumulation_steps",
+            "max_turn_tokens",
+            "logging_steps",
+        ):
+            if getattr(self, name) < 1:
+                raise InvalidInputError(f"{name}: must be ≥ 1, got {getattr(self, name)}")
         if self.max_renders < 0:
             raise InvalidInputError("max_renders: must be ≥ 0")
-        if self.max_turn_tokens < 1:
-            raise InvalidInputError("max_turn_tokens: must be ≥ 1")
+        if not 16 <= self.render_size <= MAX_RENDER_SIDE:
+            raise InvalidInputError(f"render_size: must be 16 to {MAX_RENDER_SIDE}")
+        if self.max_completion_length is not None and self.max_completion_length < 1:
+            raise InvalidInputError("max_completion_length: must be ≥ 1 (or null: derived)")
+        for name in ("learning_rate", "num_train_epochs", "temperature"):
+            if getattr(self, name) <= 0:
+                raise InvalidInputError(f"{name}: must be > 0, got {getattr(self, name)}")
         if (self.global_batch_size * self.gradient_accumulation_steps) % self.num_generations:
             raise InvalidInputError(
                 f"global_batch_size × gradient_accumulation_steps ({self.global_batch_size} × "
@@ -221,16 +239,51 @@ class RLConfig:
         }
 
 
+def _check_types(config: RLConfig) -> None:
+    """Every setting has its declared type (YAML gives ``'3'`` or ``eight`` as easily as 3)."""
+    hints = typing.get_type_hints(RLConfig)
+    for spec in dataclasses.fields(RLConfig):
+        value = getattr(config, spec.name)
+        hint = hints[spec.name]
+        union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+        allowed = typing.get_args(hint) if union else (hint,)
+        if value is None and type(None) in allowed:
+            continue
+        if isinstance(value, bool) and bool not in allowed:
+            ok = False  # True is an int to Python, not to a config
+        elif float in allowed and isinstance(value, int | float):
+            ok = math.isfinite(value)
+        else:
+            ok = any(
+                isinstance(value, typing.get_origin(kind) or kind)
+                for kind in allowed
+                if kind is not type(None)
+            )
+        if not ok:
+            kinds = " or ".join(getattr(k, "__name__", str(k)) for k in allowed)
+            raise InvalidInputError(f"{spec.name}: expected {kinds}, got {echo(value)}")
+
+
 def load_config(path: str | os.PathLike[str] | None = None, **overrides: Any) -> RLConfig:
     """Read a YAML config (unknown keys are an error naming them); overrides win."""
     values: dict[str, Any] = {}
     if path is not None:
         import yaml
 
-        text = Path(path).read_text(encoding="utf-8")
-        values = yaml.safe_load(text) or {}
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+            values = yaml.safe_load(text) or {}
+        except UnicodeDecodeError as exc:
+            raise InvalidInputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        except yaml.YAMLError as exc:  # syntax, tabs, and tags like !!python/object
+            where = getattr(exc, "problem_mark", None)
+            line = f" at line {where.line + 1}" if where is not None else ""
+            problem = getattr(exc, "problem", None) or type(exc).__name__
+            raise InvalidInputError(f"{path}: not valid YAML{line} ({problem})") from None
         if not isinstance(values, dict):
             raise InvalidInputError(f"{path}: expected a mapping of settings")
+        if not all(isinstance(key, str) for key in values):
+            raise InvalidInputError(f"{path}: every setting's name must be text")
     values.update({k: v for k, v in overrides.items() if v is not None})
     known = {f.name for f in dataclasses.fields(RLConfig)}
     if "per_device_train_batch_size" in values:

@@ -24,7 +24,7 @@ from think3d.agent.tool import (
     render_tool_view,
 )
 from think3d.agent.tool import validate_arguments as _validate
-from think3d.limits import echo
+from think3d.limits import bounded
 from think3d.scene import Scene, load_scene
 
 __all__ = ["Think3DEnv", "environment_class"]
@@ -68,7 +68,7 @@ class Think3DEnv:
         given = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
         # The log repeats what the model sent only as bounded text (a 1 MB mode string,
         # a 400-digit camera): it lives as long as the rollout.
-        arguments = {key: echo(value) for key, value in given.items()}
+        arguments = {key: bounded(value) for key, value in given.items()}
         if self.renders >= self._max_renders:
             message = refusal(self._max_renders)
             self.log.append({"arguments": arguments, "valid": False, "error": message})
