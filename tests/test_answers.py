@@ -13,6 +13,8 @@ from __future__ import annotations
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from think3d.answers import answer_blocks, parse_choice
 
@@ -92,3 +94,31 @@ def test_answer_blocks():
 def test_more_real_world_forms(text, choice):
     options = {"A": "left", "B": "right", "C": "above", "D": "behind"}
     assert parse_choice(text, options).choice == choice
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(
+    pieces=st.lists(
+        st.sampled_from(["<answer>", "</answer>", "<ANSWER>", "</Answer>", " A ", "x", "\n", "<"]),
+        max_size=12,
+    ),
+    ignore_case=st.booleans(),
+)
+def test_tag_bodies_reads_what_the_lazy_regex_reads(pieces, ignore_case):
+    import re
+
+    from think3d._tags import tag_bodies
+
+    text = "".join(pieces)
+    flags = re.DOTALL | (re.IGNORECASE if ignore_case else 0)
+    expected = re.findall(r"<answer>\s*(.*?)\s*</answer>", text, flags)
+    assert tag_bodies(text, "answer", ignore_case=ignore_case) == expected
+
+
+def test_many_unclosed_tags_are_read_in_linear_time():
+    # 90,000 unclosed tags: the lazy regex took minutes here; the reader finds no block.
+    from think3d.agent.protocols import read_tool_calls
+    from think3d.models.base import ModelReply
+
+    assert read_tool_calls(ModelReply(text="<tool_call>" * 90_000), "text", 0) == ()
+    assert parse_choice("<answer>" * 90_000, ["A", "B"]).choice is None

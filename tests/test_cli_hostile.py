@@ -58,6 +58,7 @@ def scene_arrays(tmp_path_factory) -> dict[str, np.ndarray]:
 
 # -- scenes ---------------------------------------------------------------------------------
 
+
 def filled(shape: tuple[int, ...], kind: type, fill: float) -> np.ndarray:
     with np.errstate(invalid="ignore", over="ignore"):  # nan → int is what we want here
         return np.full(shape, fill, dtype=np.float64).astype(kind)

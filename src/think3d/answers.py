@@ -24,13 +24,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+from think3d._tags import tag_bodies
+
 __all__ = ["ParseMethod", "ParsedChoice", "answer_blocks", "parse_choice"]
 
 ParseMethod = Literal[
     "tag", "tag_multiple", "bare", "phrase", "option_token", "option_text", "none"
 ]
 
-_BLOCK = re.compile(r"<answer>(.*?)</answer>", re.IGNORECASE | re.DOTALL)
 # Keywords in any case, the letter in capitals only: "another option is a rotation" must not
 # read as option A.
 _PHRASE = re.compile(
@@ -54,7 +55,7 @@ class ParsedChoice:
 
 def answer_blocks(text: str) -> list[str]:
     """The stripped contents of every ``<answer>…</answer>`` block, in order."""
-    return [block.strip() for block in _BLOCK.findall(text or "")]
+    return tag_bodies(text or "", "answer", ignore_case=True)
 
 
 def parse_choice(

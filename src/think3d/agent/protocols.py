@@ -15,19 +15,19 @@ exceed the limit when the originals alone reach it.
 from __future__ import annotations
 
 import json
-import re
 from collections.abc import Mapping
 from typing import Literal
 
 from think3d._json import parse_json
+from think3d._tags import tag_bodies
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, UserStep
 from think3d.agent.tool import ToolSpec
+from think3d.limits import MAX_TOOL_CALLS
 from think3d.models.base import ImagePart, Message, ModelReply, TextPart, ToolCall
 
 __all__ = ["ProtocolName", "build_messages", "read_tool_calls", "system_prompt", "task_layout"]
 
 ProtocolName = Literal["native", "text"]
-_TOOL_CALL = re.compile(r"<tool_call>\s*(.*?)\s*</tool_call>", re.DOTALL)
 
 
 def read_tool_calls(
@@ -41,7 +41,7 @@ def read_tool_calls(
     if protocol == "native":
         return reply.tool_calls
     calls = []
-    for index, body in enumerate(_TOOL_CALL.findall(reply.text)):
+    for index, body in enumerate(tag_bodies(reply.text, "tool_call")[:MAX_TOOL_CALLS]):
         call_id = f"call_{step_index}_{index}"
         payload, _ = parse_json(body)
         if not isinstance(payload, dict):

@@ -14,15 +14,13 @@ A rollout is the list of assistant turns' texts (tool calls written as ``<tool_c
 
 from __future__ import annotations
 
-import json
-import re
 from collections.abc import Sequence
 
+from think3d._json import parse_json
+from think3d._tags import tag_bodies
 from think3d.answers import answer_blocks, parse_choice
 
 __all__ = ["accuracy_reward", "format_reward", "total_reward", "zero_view_penalty"]
-
-_TOOL_CALL = re.compile(r"<tool_call>\s*(.*?)\s*</tool_call>", re.DOTALL)
 
 
 def accuracy_reward(final_text: str, answer: str, letters: Sequence[str] = "ABCD") -> float:
@@ -38,13 +36,12 @@ def accuracy_reward(final_text: str, answer: str, letters: Sequence[str] = "ABCD
 
 
 def _is_tool_call_turn(text: str) -> bool:
-    calls = _TOOL_CALL.findall(text)
+    calls = tag_bodies(text, "tool_call")
     if not calls:
         return False
     for body in calls:
-        try:
-            payload = json.loads(body)
-        except json.JSONDecodeError:
+        payload, problem = parse_json(body)
+        if problem is not None:
             return False
         if (
             not isinstance(payload, dict)
@@ -67,7 +64,7 @@ def format_reward(turns: Sequence[str], letters: Sequence[str] = "ABCD") -> floa
     if not turns:
         return 0.0
     *calls, final = turns
-    final_ok = parse_choice(final, list(letters)).strict and not _TOOL_CALL.search(final)
+    final_ok = parse_choice(final, list(letters)).strict and not tag_bodies(final, "tool_call")
     return float(final_ok and all(_is_tool_call_turn(turn) for turn in calls))
 
 
