@@ -14,7 +14,7 @@ from typing import Any
 
 from think3d.errors import InvalidInputError
 
-__all__ = ["parse_json", "read_json", "read_jsonl"]
+__all__ = ["parse_json", "read_json", "read_json_value", "read_jsonl"]
 
 
 def parse_json(text: str | bytes) -> tuple[Any, str | None]:
@@ -50,12 +50,22 @@ def read_json(
     error: type[InvalidInputError] = InvalidInputError,
 ) -> dict[str, Any]:
     """A JSON object from ``path``; anything else raises ``error`` naming the file."""
+    value = read_json_value(path, what, error)
+    if not isinstance(value, dict):
+        raise error(f"{path}: not a readable {what} (the top level must be an object)")
+    return value
+
+
+def read_json_value(
+    path: str | os.PathLike[str],
+    what: str = "JSON file",
+    error: type[InvalidInputError] = InvalidInputError,
+) -> Any:
+    """Any JSON value from ``path``; unreadable text raises ``error`` naming the file."""
     path = Path(path)
     value, problem = parse_json(_read_text(path, error))
     if problem is not None:
         raise error(f"{path}: not a readable {what} ({problem})")
-    if not isinstance(value, dict):
-        raise error(f"{path}: not a readable {what} (the top level must be an object)")
     return value
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from think3d._io import atomic_write_bytes
+from think3d._json import read_json
 from think3d.agent.tool import RenderArgs
 from think3d.answers import ParsedChoice
 from think3d.errors import InvalidInputError
@@ -216,7 +217,7 @@ def load_episode_json(path: str | os.PathLike[str]) -> dict[str, Any]:
     path = Path(path)
     if path.is_dir():
         path = path / "trajectory.json"
-    document = json.loads(path.read_text(encoding="utf-8"))
+    document = read_json(path, "trajectory")
     if document.get("format") != "think3d-trajectory-v1":
         raise InvalidInputError(f"{path}: not a think3d trajectory")
     return document

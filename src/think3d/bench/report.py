@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import os
 import statistics
 from collections import Counter, defaultdict
@@ -19,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d._io import atomic_write_bytes
+from think3d._json import read_json
 from think3d.bench.paper import matching_rows
 from think3d.bench.runner import read_results
 from think3d.bench.scoring import BLINK_CHANCE_ALWAYS_B, mean_std
@@ -316,10 +316,9 @@ def _share(value: float) -> str:
 def _settings(folder: Path) -> dict[str, Any]:
     """A run's ``config.json`` (``{}`` when absent or unreadable: no paper row then)."""
     try:
-        loaded = json.loads((folder / "config.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        return read_json(folder / "config.json", "run config")
+    except InvalidInputError:
         return {}
-    return loaded if isinstance(loaded, dict) else {}
 
 
 def _slug(text: str) -> str:

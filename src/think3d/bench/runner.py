@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d._io import atomic_write_bytes, safe_name
+from think3d._json import parse_json
 from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs
 from think3d.agent.episode import Episode, ObservationStep
 from think3d.bench.samples import Sample
@@ -56,11 +57,12 @@ def read_results(folder: str | os.PathLike[str]) -> list[dict[str, Any]]:
         return []
     latest: dict[tuple[str, int], dict[str, Any]] = {}
     for line in path.read_text(encoding="utf-8").splitlines():
-        try:
-            row = json.loads(line)
-            latest[(row["id"], int(row["run"]))] = row
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+        row, _ = parse_json(line)
+        if not isinstance(row, dict) or not isinstance(row.get("id"), str):
             continue  # a line torn by a crash: its job runs again
+        run = row.get("run")
+        if isinstance(run, int) and not isinstance(run, bool):
+            latest[(row["id"], run)] = row
     return list(latest.values())
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d._io import atomic_write_bytes
+from think3d._json import read_json
 from think3d.errors import InvalidInputError
 
 __all__ = ["Sample", "read_ids", "seeded_subset", "write_ids"]
@@ -88,4 +89,7 @@ def write_ids(
 
 
 def read_ids(path: str | os.PathLike[str]) -> list[str]:
-    return list(json.loads(Path(path).read_text())["ids"])
+    ids = read_json(path, "id list").get("ids")
+    if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+        raise InvalidInputError(f"{path}: 'ids' must be a list of sample ids")
+    return ids

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d._io import atomic_write_bytes
+from think3d._json import read_jsonl
 from think3d.bench.samples import Sample, seeded_subset
 from think3d.errors import InvalidInputError
 
@@ -85,12 +86,27 @@ def write_rows(
 
 
 def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The training rows of ``path``, each checked: text ``id``, ``question`` and ``answer``,
+    a non-empty list of image paths, and a ``scene`` path (``null`` until built)."""
     path = Path(path)
     if not path.is_file():
         raise InvalidInputError(f"{path}: no training data; run `think3d rl build-data` first")
-    return [
-        json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()
-    ]
+    rows = read_jsonl(path)
+    for number, row in enumerate(rows, start=1):
+        problems = [
+            key for key in ("id", "question", "answer") if not isinstance(row.get(key), str)
+        ]
+        images = row.get("images")
+        if not (isinstance(images, list) and images and all(isinstance(i, str) for i in images)):
+            problems.append("images")
+        if row.get("scene") is not None and not isinstance(row["scene"], str):
+            problems.append("scene")
+        if problems:
+            raise InvalidInputError(
+                f"{path}:{number}: field(s) {', '.join(problems)} missing or of the wrong type "
+                "(rebuild the file with `think3d rl build-data`)"
+            )
+    return rows
 
 
 def missing_scenes(rows: Sequence[dict[str, Any]]) -> list[str]:

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import io
-import json
 import os
 from pathlib import Path
 
 from think3d._io import atomic_write_bytes
+from think3d._json import read_json_value
 from think3d.errors import InvalidInputError, MissingDependencyError
 
 __all__ = ["plot_dynamics", "read_curves"]
@@ -30,11 +30,17 @@ def read_curves(log_history: str | os.PathLike[str]) -> dict[str, list[tuple[int
         "rewards/format/mean": "format",
         "tools/call_frequency": "turns",
     }
-    for entry in json.loads(path.read_text()):
+    history = read_json_value(path, "log history")
+    if not isinstance(history, list):
+        raise InvalidInputError(f"{path}: a log history is a list of logged steps")
+    for entry in history:
+        if not isinstance(entry, dict) or not isinstance(entry.get("step", 0), int | float):
+            continue  # not a logged step
         step = int(entry.get("step", 0))
         for key, curve in names.items():
-            if key in entry:
-                curves[curve].append((step, float(entry[key])))
+            value = entry.get(key)
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                curves[curve].append((step, float(value)))
     return curves
 
 

@@ -31,10 +31,12 @@ def build_dataset(rows: Sequence[dict[str, Any]], config: RLConfig) -> Any:
     from datasets import Dataset
     from PIL import Image
 
+    from think3d.images import load_image
+
     tool = config.tool() if config.tools else None
     records = []
     for row in rows:
-        images = [Image.open(path).convert("RGB") for path in row["images"]]
+        images = [Image.fromarray(load_image(path)) for path in row["images"]]
         system = system_prompt(tool, len(images), config.max_renders)
         layout = task_layout(
             row["question"],
