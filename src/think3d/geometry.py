@@ -28,7 +28,7 @@ from typing import Literal
 import numpy as np
 
 from think3d.errors import InvalidInputError
-from think3d.limits import MAX_RENDER_SIDE
+from think3d.limits import MAX_RENDER_SIDE, echo
 from think3d.scene import Camera, Scene
 
 __all__ = [
@@ -115,10 +115,11 @@ def validate_angles(azimuth: float, elevation: float) -> tuple[float, float]:
         ("elevation", elevation, ELEVATION_RANGE),
     ):
         if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-            raise InvalidInputError(f"{name}: expected a number of degrees, got {value!r}")
-        if not (math.isfinite(value) and low <= value <= high):
+            raise InvalidInputError(f"{name}: expected a number of degrees, got {echo(value)}")
+        # Compared before any float(): 10**400 is an int no float can hold.
+        if not (low <= value <= high):  # also False for NaN
             raise InvalidInputError(
-                f"{name}: {value} is out of range; use degrees in [{low:g}, {high:g}]"
+                f"{name}: {echo(value)} is out of range; use degrees in [{low:g}, {high:g}]"
             )
     return float(azimuth), float(elevation)
 
@@ -190,10 +191,31 @@ def global_scene_rotation(anchor: Camera, azimuth: float, elevation: float) -> n
 
 def output_size(width: int, height: int, long_side: int) -> tuple[int, int]:
     """The ``(width, height)`` with the given long side and the aspect of ``width x height``."""
-    if long_side < 1:
-        raise InvalidInputError(f"size: the long side must be ≥ 1 pixel, got {long_side}")
+    if not 1 <= long_side <= MAX_RENDER_SIDE:
+        raise InvalidInputError(
+            f"size: the long side must be 1 to {MAX_RENDER_SIDE} pixels, got {echo(long_side)}"
+        )
     scale = long_side / max(width, height)
     return max(1, round(width * scale)), max(1, round(height * scale))
+
+
+def _size(anchor: Camera, size: object) -> tuple[int, int]:
+    """``(width, height)`` of an output: a long side (int) or a pair of ints, each 1 to
+    :data:`~think3d.limits.MAX_RENDER_SIDE` (100,000 px would allocate tens of GiB)."""
+    if isinstance(size, int | np.integer) and not isinstance(size, bool):
+        return output_size(anchor.width, anchor.height, int(size))
+    pair = tuple(size) if isinstance(size, tuple | list) else ()
+    if len(pair) != 2 or not all(
+        isinstance(v, int | np.integer) and not isinstance(v, bool) for v in pair
+    ):
+        raise InvalidInputError(
+            f"size: expected a long side or (width, height) in pixels, got {echo(size)}"
+        )
+    if not all(1 <= v <= MAX_RENDER_SIDE for v in pair):
+        raise InvalidInputError(
+            f"size: width and height must be 1 to {MAX_RENDER_SIDE} pixels, got {echo(size)}"
+        )
+    return int(pair[0]), int(pair[1])
 
 
 def ego_camera(
@@ -400,16 +422,7 @@ def make_view_from(
     """:func:`make_view` with any anchor camera (e.g. :func:`scene_anchor`)."""
     options = options or ViewOptions()
     azimuth, elevation = validate_angles(azimuth, elevation)
-    if isinstance(size, int | np.integer):
-        dims = output_size(anchor.width, anchor.height, int(size))
-    else:
-        dims = (int(size[0]), int(size[1]))
-        if min(dims) < 1:
-            raise InvalidInputError(f"size: width and height must be ≥ 1, got {size}")
-    if max(dims) > MAX_RENDER_SIDE:  # 100,000 px would allocate tens of GiB
-        raise InvalidInputError(
-            f"size: at most {MAX_RENDER_SIDE} pixels a side (think3d.limits), got {dims}"
-        )
+    dims = _size(anchor, size)
     if mode == "ego":
         return View(ego_camera(anchor, azimuth, elevation, dims, fov_deg=options.ego_fov_deg))
     if mode == "global":

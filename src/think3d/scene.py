@@ -251,7 +251,8 @@ class Scene:
             raise InvalidInputError(f"camera: expected an integer 1..{self.num_cameras}")
         if not 1 <= number <= self.num_cameras:
             raise InvalidInputError(
-                f"camera: {number} is out of range; this scene has cameras 1..{self.num_cameras}"
+                f"camera: {echo(number)} is out of range; this scene has cameras "
+                f"1..{self.num_cameras}"
             )
         return self.cameras[int(number) - 1]
 

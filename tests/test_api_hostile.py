@@ -1,0 +1,68 @@
+"""The Python API at its input boundary: any argument is a render or an InvalidInputError."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from think3d.errors import InvalidInputError
+from think3d.render import render_view
+from think3d.synthetic import demo_room
+
+EXAMPLES = int(os.environ.get("THINK3D_FUZZ_EXAMPLES", "40"))
+
+
+@pytest.fixture(scope="module")
+def room():
+    return demo_room(32, 24)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"camera": 10**400},
+        {"azimuth": 10**400},
+        {"elevation": -(10**5000)},
+        {"size": "512"},  # once read as (5, 1)
+        {"size": 10**400},
+        {"size": 100_000},
+        {"size": (10**400, 2)},
+        {"size": (64.0, 48)},
+    ],
+)
+def test_hostile_arguments_are_input_errors_with_bounded_messages(room, bad):
+    arguments = {"camera": 1, "mode": "global", "azimuth": 0.0, "elevation": 0.0, "size": 64}
+    arguments |= bad
+    with pytest.raises(InvalidInputError) as caught:
+        render_view(room, **arguments)
+    assert len(str(caught.value)) < 200
+
+
+anything = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**500), 10**500)
+    | st.floats()
+    | st.text(max_size=8)
+    | st.tuples(st.integers(-5, 5000), st.integers(-5, 5000))
+)
+
+
+@settings(max_examples=EXAMPLES * 2, deadline=None, derandomize=True)
+@given(
+    camera=anything | st.integers(0, 5),
+    mode=anything | st.sampled_from(["global", "ego"]),
+    azimuth=anything | st.floats(-200, 200),
+    elevation=anything | st.floats(-100, 100),
+    size=anything | st.integers(1, 80),
+)
+def test_property_render_view_renders_or_refuses(room, camera, mode, azimuth, elevation, size):
+    try:
+        result = render_view(room, camera, mode, azimuth, elevation, size)
+    except InvalidInputError as exc:
+        assert "\n" not in str(exc) and len(str(exc)) < 300
+    else:
+        assert result.image.ndim == 3 and max(result.image.shape[:2]) <= 4096
