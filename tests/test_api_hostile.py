@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from think3d.errors import InvalidInputError
 from think3d.render import render_view
 from think3d.synthetic import demo_room
 
-EXAMPLES = int(os.environ.get("THINK3D_FUZZ_EXAMPLES", "40"))
+from .strategies import fuzz
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +49,7 @@ anything = (
 )
 
 
-@settings(max_examples=EXAMPLES * 2, deadline=None, derandomize=True)
+@fuzz(2)
 @given(
     camera=anything | st.integers(0, 5),
     mode=anything | st.sampled_from(["global", "ego"]),

@@ -7,25 +7,20 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from think3d.cli import main
 from think3d.synthetic import demo_room
 
-EXAMPLES = int(os.environ.get("THINK3D_FUZZ_EXAMPLES", "40"))
-FUZZ = settings(
-    max_examples=EXAMPLES,
-    deadline=None,
-    derandomize=True,
-    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-)
+from .strategies import JSON_VALUES, fuzz
+
+FUZZ = fuzz()
 
 
 def run_cli(*args: str) -> tuple[int, str, str]:
@@ -116,28 +111,21 @@ def test_property_random_bytes_as_a_scene_image_or_trajectory(payload, tmp_path)
 
 # -- JSONL and YAML -------------------------------------------------------------------------
 
-json_values = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
-    lambda children: (
-        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=4)
-    ),
-    max_leaves=20,
-)
 prediction_rows = st.fixed_dictionaries(
     {},
     optional={
-        "id": json_values,
-        "output": json_values | st.sampled_from(["<answer>A</answer>", "(B)", "C. yes"]),
-        "answer": json_values | st.sampled_from(["A", "(B)", "c"]),
-        "options": json_values | st.just(["left", "right"]) | st.just({"A": "x", "B": "y"}),
-        "category": json_values,
+        "id": JSON_VALUES,
+        "output": JSON_VALUES | st.sampled_from(["<answer>A</answer>", "(B)", "C. yes"]),
+        "answer": JSON_VALUES | st.sampled_from(["A", "(B)", "c"]),
+        "options": JSON_VALUES | st.just(["left", "right"]) | st.just({"A": "x", "B": "y"}),
+        "category": JSON_VALUES,
     },
 )
 
 
 @FUZZ
 @given(
-    rows=st.lists(prediction_rows | json_values, min_size=1, max_size=4),
+    rows=st.lists(prediction_rows | JSON_VALUES, min_size=1, max_size=4),
     benchmark=st.sampled_from(["blink", "mindcube", "vsibench", "foo"]),
 )
 def test_property_any_predictions_file_is_scored_or_refused(rows, benchmark, tmp_path):
@@ -152,7 +140,7 @@ def test_property_any_predictions_file_is_scored_or_refused(rows, benchmark, tmp
 config_values = st.fixed_dictionaries(
     {},
     optional={
-        key: json_values | st.sampled_from([0, -1, "eight", "3", True, 1.5, None])
+        key: JSON_VALUES | st.sampled_from([0, -1, "eight", "3", True, 1.5, None])
         for key in (
             "num_generations",
             "max_renders",
@@ -169,7 +157,7 @@ config_values = st.fixed_dictionaries(
 
 
 @FUZZ
-@given(values=config_values | json_values)
+@given(values=config_values | JSON_VALUES)
 def test_property_any_training_config_is_checked_before_training(values, tmp_path):
     import yaml
 

@@ -4,19 +4,17 @@ document is a page or a one-line error."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from think3d.errors import InvalidInputError
 from think3d.viz.trajectory_page import trajectory_html
 
 from ..bench.fixtures import png_bytes
+from ..strategies import JSON_VALUES, fuzz
 from ..test_cli import think3d
-
-EXAMPLES = int(os.environ.get("THINK3D_FUZZ_EXAMPLES", "40")) * 2
 
 
 def trajectory(folder: Path, **fields) -> Path:
@@ -82,23 +80,16 @@ def test_a_trajectory_without_a_task_is_a_one_line_error(tmp_path: Path):
     assert len(result.stderr.strip().splitlines()) == 1
 
 
-json_values = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
-    lambda children: (
-        st.lists(children, max_size=3) | st.dictionaries(st.text(max_size=10), children, max_size=4)
-    ),
-    max_leaves=15,
-)
 step = st.fixed_dictionaries(
-    {"type": st.sampled_from(["model", "observation", "user"]) | json_values},
+    {"type": st.sampled_from(["model", "observation", "user"]) | JSON_VALUES},
     optional={
-        "text": json_values,
-        "valid": json_values,
-        "image": json_values,
-        "latency_s": json_values,
-        "usage": json_values,
-        "tool_calls": st.lists(st.dictionaries(st.sampled_from(["name", "arguments"]), json_values))
-        | json_values,
+        "text": JSON_VALUES,
+        "valid": JSON_VALUES,
+        "image": JSON_VALUES,
+        "latency_s": JSON_VALUES,
+        "usage": JSON_VALUES,
+        "tool_calls": st.lists(st.dictionaries(st.sampled_from(["name", "arguments"]), JSON_VALUES))
+        | JSON_VALUES,
     },
 )
 document = st.fixed_dictionaries(
@@ -107,30 +98,25 @@ document = st.fixed_dictionaries(
         "task": st.fixed_dictionaries(
             {},
             optional={
-                "id": json_values,
-                "question": json_values,
-                "images": json_values,
-                "options": json_values,
+                "id": JSON_VALUES,
+                "question": JSON_VALUES,
+                "images": JSON_VALUES,
+                "options": JSON_VALUES,
             },
         )
-        | json_values,
-        "steps": st.lists(step, max_size=4) | json_values,
-        "answer": json_values,
-        "seconds": st.dictionaries(st.text(max_size=5), json_values) | json_values,
-        "usage": json_values,
-        "renders": json_values,
-        "error": json_values,
+        | JSON_VALUES,
+        "steps": st.lists(step, max_size=4) | JSON_VALUES,
+        "answer": JSON_VALUES,
+        "seconds": st.dictionaries(st.text(max_size=5), JSON_VALUES) | JSON_VALUES,
+        "usage": JSON_VALUES,
+        "renders": JSON_VALUES,
+        "error": JSON_VALUES,
     },
 )
 
 
-@settings(
-    max_examples=EXAMPLES,
-    deadline=None,
-    derandomize=True,
-    suppress_health_check=[HealthCheck.function_scoped_fixture],
-)
-@given(document=document | json_values)
+@fuzz(2)
+@given(document=document | JSON_VALUES)
 def test_property_any_trajectory_document_is_a_page_or_an_input_error(document, tmp_path):
     path = tmp_path / "trajectory.json"
     path.write_text(json.dumps(document))

@@ -9,10 +9,9 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from think3d.agent import Think3DAgent
@@ -20,10 +19,10 @@ from think3d.errors import ModelError
 from think3d.models.openai_chat import parse_completion
 
 from ..chat_server import ChatServer, raw, reply
+from ..strategies import JSON_VALUES, fuzz
 from .conftest import make_model
 
 ENDINGS = {"answered", "unparsed", "no_answer", "turn_limit", "model_error"}
-EXAMPLES = int(os.environ.get("THINK3D_FUZZ_EXAMPLES", "40"))
 
 
 def completion(message: object = None, *, usage: object = None, **choice: object) -> str:
@@ -100,13 +99,6 @@ def test_an_object_as_arguments_and_a_missing_id_are_read():
     assert call.id.startswith("call_") and parsed.text == ""
 
 
-json_values = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
-    lambda children: (
-        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=12), children, max_size=4)
-    ),
-    max_leaves=20,
-)
 # Bodies near the real schema, so that the fuzzing reaches past the first checks.
 near_schema = st.fixed_dictionaries(
     {
@@ -117,48 +109,48 @@ near_schema = st.fixed_dictionaries(
                     "message": st.fixed_dictionaries(
                         {},
                         optional={
-                            "content": json_values,
+                            "content": JSON_VALUES,
                             "tool_calls": st.lists(
                                 st.fixed_dictionaries(
                                     {},
                                     optional={
-                                        "id": json_values,
+                                        "id": JSON_VALUES,
                                         "function": st.fixed_dictionaries(
                                             {},
                                             optional={
-                                                "name": json_values,
-                                                "arguments": json_values,
+                                                "name": JSON_VALUES,
+                                                "arguments": JSON_VALUES,
                                             },
                                         )
-                                        | json_values,
+                                        | JSON_VALUES,
                                     },
                                 )
-                                | json_values,
+                                | JSON_VALUES,
                                 max_size=3,
                             )
-                            | json_values,
+                            | JSON_VALUES,
                         },
                     )
-                    | json_values,
-                    "finish_reason": json_values,
+                    | JSON_VALUES,
+                    "finish_reason": JSON_VALUES,
                 },
             )
-            | json_values,
+            | JSON_VALUES,
             max_size=2,
         )
-        | json_values,
+        | JSON_VALUES,
     },
     optional={
         "usage": st.dictionaries(
-            st.sampled_from(["prompt_tokens", "completion_tokens"]), json_values
+            st.sampled_from(["prompt_tokens", "completion_tokens"]), JSON_VALUES
         )
-        | json_values
+        | JSON_VALUES
     },
 )
 
 
-@settings(max_examples=EXAMPLES * 5, deadline=None, derandomize=True)
-@given(body=near_schema | json_values)
+@fuzz(5)
+@given(body=near_schema | JSON_VALUES)
 def test_property_any_json_body_is_a_reply_or_a_model_error(body):
     try:
         parsed = parse_completion(json.dumps(body))
@@ -168,19 +160,14 @@ def test_property_any_json_body_is_a_reply_or_a_model_error(body):
         assert isinstance(parsed.text, str) and parsed.usage.total_tokens >= 0
 
 
-@settings(max_examples=EXAMPLES * 5, deadline=None, derandomize=True)
+@fuzz(5)
 @given(body=st.binary(max_size=200))
 def test_property_any_bytes_are_a_reply_or_a_model_error(body):
     with contextlib.suppress(ModelError):
         parse_completion(body)
 
 
-@settings(
-    max_examples=EXAMPLES,
-    deadline=None,
-    derandomize=True,
-    suppress_health_check=[HealthCheck.function_scoped_fixture],
-)
+@fuzz()
 @given(body=near_schema)
 def test_property_any_reply_through_the_loop_ends_the_episode(
     body, echo_server, task, scene_source

@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import json
-import os
 
 import jsonschema
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
 from think3d.errors import InvalidInputError
 
-EXAMPLES = int(os.environ.get("THINK3D_FUZZ_EXAMPLES", "40")) * 5
+from ..strategies import JSON_VALUES, fuzz
 
 
 def test_schema_is_valid_json_schema_and_matches_the_validator():
@@ -161,26 +160,19 @@ def test_huge_numbers_and_deep_nesting_are_tool_errors_with_a_bounded_echo(raw, 
     assert isinstance(checked, ToolError) and len(checked.message) < 400
 
 
-json_values = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=30),
-    lambda children: (
-        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=5)
-    ),
-    max_leaves=20,
-)
 near_arguments = st.fixed_dictionaries(
     {},
     optional={
-        "camera": json_values | st.integers(-(10**500), 10**500),
-        "mode": json_values | st.sampled_from(["global", "ego", " EGO ", "orbit"]),
-        "azimuth": json_values | st.floats(-400, 400),
-        "elevation": json_values | st.floats(-100, 100),
+        "camera": JSON_VALUES | st.integers(-(10**500), 10**500),
+        "mode": JSON_VALUES | st.sampled_from(["global", "ego", " EGO ", "orbit"]),
+        "azimuth": JSON_VALUES | st.floats(-400, 400),
+        "elevation": JSON_VALUES | st.floats(-100, 100),
     },
 )
 
 
-@settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
-@given(arguments=near_arguments | json_values, as_text=st.booleans(), name=st.text(max_size=12))
+@fuzz(5)
+@given(arguments=near_arguments | JSON_VALUES, as_text=st.booleans(), name=st.text(max_size=12))
 def test_property_any_arguments_are_render_args_or_a_bounded_tool_error(arguments, as_text, name):
     raw = json.dumps(arguments) if as_text else arguments
     for tool_name in ("render_view", "", name):

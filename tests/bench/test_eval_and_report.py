@@ -67,41 +67,35 @@ def eval_command(server, data, weights, out, limit=8):
     ]
 
 
+def run_command(command: list[str], env: dict) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+
+
+def kill_after_results(command: list[str], env: dict, out: Path, count: int) -> None:
+    """Start ``command``, SIGKILL it once ``out/results.jsonl`` has ``count`` lines."""
+    process = subprocess.Popen(
+        command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    results = out / "results.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if results.is_file() and len(results.read_text().splitlines()) >= count:
+            break
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+
+
 def test_eval_killed_halfway_resumes_with_identical_results(eval_env, tmp_path: Path):
     data, weights, env = eval_env
     with ChatServer(responder=responder, delay=0.15) as server:
-        reference = subprocess.run(
-            eval_command(server, data, weights, tmp_path / "ref"),
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
+        reference = run_command(eval_command(server, data, weights, tmp_path / "ref"), env)
         assert reference.returncode == 0, reference.stderr
         out = tmp_path / "resumed"
-        process = subprocess.Popen(
-            eval_command(server, data, weights, out),
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        results = out / "results.jsonl"
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            if results.is_file() and len(results.read_text().splitlines()) >= 3:
-                break
-            time.sleep(0.05)
-        process.send_signal(signal.SIGKILL)
-        process.wait()
+        kill_after_results(eval_command(server, data, weights, out), env, out, 3)
         partial = len(read_results(out))
         assert 3 <= partial < 8
-        resumed = subprocess.run(
-            eval_command(server, data, weights, out),
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
+        resumed = run_command(eval_command(server, data, weights, out), env)
         assert resumed.returncode == 0, resumed.stderr
 
     def key(rows):

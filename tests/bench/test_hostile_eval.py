@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import json
 import re
-import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -19,7 +17,7 @@ from think3d.errors import InvalidInputError
 from ..agent.conftest import make_model
 from ..chat_server import ChatServer, raw, reply
 from .fixtures import png_bytes
-from .test_eval_and_report import eval_command, responder
+from .test_eval_and_report import eval_command, kill_after_results, responder, run_command
 
 
 def hostile_responder(body):
@@ -38,35 +36,10 @@ def outcome(rows):
 def test_malformed_replies_fail_their_samples_only_and_survive_a_kill(eval_env, tmp_path: Path):
     data, weights, env = eval_env
     with ChatServer(responder=hostile_responder, delay=0.15) as server:
-        reference = subprocess.run(
-            eval_command(server, data, weights, tmp_path / "ref"),
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
+        reference = run_command(eval_command(server, data, weights, tmp_path / "ref"), env)
         out = tmp_path / "killed"
-        process = subprocess.Popen(
-            eval_command(server, data, weights, out),
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        deadline = time.monotonic() + 120
-        results = out / "results.jsonl"
-        while time.monotonic() < deadline:
-            if results.is_file() and len(results.read_text().splitlines()) >= 3:
-                break
-            time.sleep(0.05)
-        process.send_signal(signal.SIGKILL)
-        process.wait()
-        resumed = subprocess.run(
-            eval_command(server, data, weights, out),
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
+        kill_after_results(eval_command(server, data, weights, out), env, out, 3)
+        resumed = run_command(eval_command(server, data, weights, out), env)
     rows = read_results(tmp_path / "ref")
     failed = [r for r in rows if r["status"] == "model_error"]
     assert len(rows) == 8 and 0 < len(failed) < 8  # the others were evaluated
