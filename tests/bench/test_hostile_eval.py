@@ -8,16 +8,26 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from think3d.agent import Policy, SceneSource, Think3DAgent
+from think3d.bench.report import build_table, tool_use
 from think3d.bench.runner import read_results, run_eval
 from think3d.bench.samples import Sample
 from think3d.errors import InvalidInputError
 
 from ..agent.conftest import make_model
 from ..chat_server import ChatServer, raw, reply
+from ..strategies import JSON_VALUES, fuzz
 from .fixtures import png_bytes
-from .test_eval_and_report import eval_command, kill_after_results, responder, run_command
+from .test_eval_and_report import (
+    eval_command,
+    kill_after_results,
+    responder,
+    run_command,
+    synthetic_results,
+)
 
 
 def hostile_responder(body):
@@ -27,6 +37,19 @@ def hostile_responder(body):
     if group % 3 == 1:
         return raw('{"choices": [{"message": {"content": "<answ')
     return responder(body)
+
+
+# Lines shaped like results, with any value in any field (ids collide with the good rows).
+near_result = st.fixed_dictionaries(
+    {
+        "id": st.sampled_from(["among_1", "around_2", "x"]) | JSON_VALUES,
+        "run": st.just(0) | JSON_VALUES,
+    },
+    optional={
+        key: JSON_VALUES
+        for key in ("benchmark", "category", "correct", "status", "views", "seconds", "tokens")
+    },
+)
 
 
 def outcome(rows):
@@ -122,3 +145,18 @@ def test_ids_that_sanitise_alike_get_their_own_folders_and_duplicates_are_refuse
 
 def no_scene(sample, images):
     return SceneSource.lazy(images, "pi3")  # never reconstructed: the policy uses no tools
+
+
+@fuzz()
+@given(lines=st.lists(JSON_VALUES | near_result, max_size=5))
+def test_property_reports_read_only_well_formed_result_lines(lines, tmp_path_factory):
+    folder = synthetic_results(tmp_path_factory.mktemp("run"), {0: {"among": 6, "around": 4}})
+    with (folder / "results.jsonl").open("a") as handle:
+        handle.writelines(json.dumps(line) + "\n" for line in lines)
+        handle.write('{"id": "torn", "run": 0, "categ')
+    good = read_results(folder)
+    assert {r["id"] for r in good} >= {f"among_{k}" for k in range(3, 10)}  # untouched ids
+    # What write_report computes from the lines (its heatmaps are tested elsewhere: slow here).
+    table = build_table({"run": good}, "mindcube")
+    assert 9 <= table.rows["run"]["Among"][2] <= 11
+    assert tool_use(good)["renders_per_episode"] >= 0

@@ -51,19 +51,64 @@ class EvalJob:
 
 
 def read_results(folder: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """Every well-formed line of ``folder/results.jsonl``; the latest line per (id, run) wins."""
+    """Every well-formed line of ``folder/results.jsonl``; the latest line per (id, run) wins.
+
+    A line that is not JSON, or whose fields do not have the types ``run_eval`` writes (see
+    :func:`_well_formed`), is ignored like a line torn by a crash: its job runs again, and
+    reports never see it.
+    """
     path = Path(folder) / RESULTS
     if not path.is_file():
         return []
     latest: dict[tuple[str, int], dict[str, Any]] = {}
     for line in path.read_text(encoding="utf-8").splitlines():
         row, _ = parse_json(line)
-        if not isinstance(row, dict) or not isinstance(row.get("id"), str):
-            continue  # a line torn by a crash: its job runs again
-        run = row.get("run")
-        if isinstance(run, int) and not isinstance(run, bool):
-            latest[(row["id"], run)] = row
+        if isinstance(row, dict) and _well_formed(row):
+            latest[(row["id"], row["run"])] = row
     return list(latest.values())
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _well_formed(row: dict[str, Any]) -> bool:
+    """The fields of a result line have the types ``run_eval`` writes (reports rely on them)."""
+    views = row.get("views", [])
+    seconds = row.get("seconds", {})
+    tokens = row.get("tokens", {})
+    return (
+        isinstance(row.get("id"), str)
+        and _is_int(row.get("run"))
+        and isinstance(row.get("benchmark"), str)
+        and isinstance(row.get("category"), str)
+        and isinstance(row.get("correct"), bool)
+        and isinstance(row.get("status", ""), str)
+        and isinstance(row.get("options") or {}, dict)
+        and _is_int(row.get("renders", 0))
+        and isinstance(views, list)
+        and all(
+            isinstance(v, dict)
+            and _is_number(v.get("azimuth"))
+            and _is_number(v.get("elevation"))
+            and isinstance(v.get("mode"), str)
+            for v in views
+        )
+        and isinstance(seconds, dict)
+        and all(_is_number(v) for v in seconds.values())
+        and (
+            not tokens
+            or (
+                isinstance(tokens, dict)
+                and _is_int(tokens.get("prompt"))
+                and _is_int(tokens.get("completion"))
+            )
+        )
+    )
 
 
 def failures(rows: Sequence[dict[str, Any]]) -> Counter[str]:
