@@ -239,3 +239,34 @@ def test_eval_flags_that_would_silently_misbehave_are_refused(args, tmp_path: Pa
     assert code == 2 and stderr.startswith("error: ")
     assert_clean(code, stderr)
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda lines: [*lines[:2], '{"id": "among_group9_q0", "questi', *lines[2:]],
+        lambda lines: [*lines, json.dumps({"id": "among_x", "question": "q", "gt_answer": "A"})],
+    ],
+    ids=["broken-line", "no-images"],
+)
+def test_eval_on_a_damaged_mindcube_table_is_a_one_line_error(damage, tmp_path: Path):
+    from .bench.fixtures import mindcube_folder
+
+    root = mindcube_folder(tmp_path / "mc", per_setting=2)
+    table = root / "data" / "raw" / "MindCube_tinybench.jsonl"
+    table.write_text("\n".join(damage(table.read_text().splitlines())) + "\n")
+    code, _, stderr = run_cli(
+        "eval",
+        "--benchmark",
+        "mindcube",
+        "--model",
+        "openai:m@http://127.0.0.1:9/v1",
+        "--out",
+        str(tmp_path / "run"),
+        "--data-dir",
+        str(root),
+        "--policy",
+        "no-tools",
+    )
+    assert code == 2 and "MindCube_tinybench.jsonl" in stderr
+    assert_clean(code, stderr)

@@ -263,6 +263,7 @@ def ask(
         raise Think3DError("--question is required")
     _check_inputs(images, video)
     spec = parse_model_spec(model)
+    _check_finite(positive=True, timeout=timeout)
     chat = create_model(spec, api_key=api_key, timeout=timeout)  # fails now without a key
     chosen = Policy(policy)  # type: ignore[arg-type]
     inputs = _load_inputs(images, video, frames)
@@ -478,7 +479,8 @@ def evaluate(
     from think3d.bench.runner import RETRIED, failures, read_results, run_eval
     from think3d.models.spec import create_model, parse_model_spec
 
-    _check_finite(temperature=temperature, timeout=timeout, price_in=price_in, price_out=price_out)
+    _check_finite(temperature=temperature, price_in=price_in, price_out=price_out)
+    _check_finite(positive=True, timeout=timeout)
     spec = parse_model_spec(model)
     chat = create_model(spec, api_key=api_key, timeout=timeout, temperature=temperature)
     tool = _tool(ablation, views)
@@ -787,13 +789,14 @@ def _tool(ablation: str | None, views: str):
     return RENDER_VIEW.ablated(ablation).with_views(views)
 
 
-def _check_finite(**values: float) -> None:
+def _check_finite(*, positive: bool = False, **values: float) -> None:
     """Numbers from the command line that typer reads as floats but nothing can use (``nan``,
-    ``inf``, negative seconds or prices)."""
+    ``inf``, negative prices; with ``positive``, also 0, as for a timeout)."""
     for name, value in values.items():
-        if not math.isfinite(value) or value < 0:
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
             flag = "--" + name.replace("_", "-")
-            raise Think3DError(f"{flag}: must be a finite number ≥ 0, got {value}")
+            bound = "> 0" if positive else "≥ 0"
+            raise Think3DError(f"{flag}: must be a finite number {bound}, got {value}")
 
 
 def _view_mode(mode: str) -> ViewMode:
