@@ -64,3 +64,31 @@ def test_property_render_view_renders_or_refuses(room, camera, mode, azimuth, el
         assert "\n" not in str(exc) and len(str(exc)) < 300
     else:
         assert result.image.ndim == 3 and max(result.image.shape[:2]) <= 4096
+
+
+@pytest.mark.parametrize(
+    "settings_",
+    [
+        {"max_renders": "3"},
+        {"max_renders": -1},
+        {"max_turns": 0},
+        {"render_size": 100_000},
+        {"render_size": True},
+    ],
+)
+def test_agent_settings_of_the_wrong_type_or_range_are_input_errors(settings_):
+    from think3d.agent import Think3DAgent
+
+    with pytest.raises(InvalidInputError, match="must be an integer"):
+        Think3DAgent(model=None, **settings_)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [{"question": None}, {"images": ["a.png"]}, {"options": {"A": 1}}, {"id": 7}],
+)
+def test_a_task_of_the_wrong_shape_is_an_input_error(fields):
+    from think3d.agent import Task
+
+    with pytest.raises(InvalidInputError, match="task:"):
+        Task(**({"question": "q", "images": ()} | fields))

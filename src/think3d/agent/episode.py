@@ -49,6 +49,18 @@ class Task:
     id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
     options_in_question: bool = False
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.question, str) or not isinstance(self.id, str):
+            raise InvalidInputError("task: question and id must be text")
+        if not isinstance(self.images, tuple) or not all(
+            isinstance(i, ImagePart) for i in self.images
+        ):
+            raise InvalidInputError("task: images must be a tuple of ImagePart (encode_inputs)")
+        if not isinstance(self.options, Mapping) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in self.options.items()
+        ):
+            raise InvalidInputError("task: options must map letters to option texts")
+
     @property
     def letters(self) -> list[str]:
         return list(self.options) or ["A", "B", "C", "D", "E", "F"]

@@ -36,6 +36,7 @@ from think3d.agent.tool import (
 from think3d.answers import parse_choice
 from think3d.errors import InvalidInputError, ModelError
 from think3d.images import encode_image
+from think3d.limits import MAX_RENDER_SIDE, echo
 from think3d.models.base import ImagePart, Model, ToolCall
 from think3d.recon.preprocess import load_images
 from think3d.render import RenderOptions
@@ -103,8 +104,15 @@ class Think3DAgent:
     def __post_init__(self) -> None:
         if self.protocol not in ("native", "text"):
             raise InvalidInputError(f"protocol: {self.protocol!r}; use 'native' or 'text'")
-        if self.max_renders < 0:
-            raise InvalidInputError(f"max_renders: must be ≥ 0, got {self.max_renders}")
+        for name, value, low, high in (
+            ("max_renders", self.max_renders, 0, 64),
+            ("max_turns", 1 if self.max_turns is None else self.max_turns, 1, 256),
+            ("render_size", self.render_size, 16, MAX_RENDER_SIDE),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise InvalidInputError(
+                    f"{name}: must be an integer {low} to {high}, got {echo(value)}"
+                )
 
     @property
     def uses_tools(self) -> bool:
