@@ -88,6 +88,17 @@ def test_property_a_damaged_scene_is_rendered_or_refused_in_one_line(data, scene
         assert_clean(code, stderr)
 
 
+@pytest.mark.parametrize(
+    "version", [np.array([1, 2]), np.array("one"), np.array(1.5), np.array([[1]]), np.array(99)]
+)
+def test_a_bad_format_version_is_a_one_line_error(version, scene_arrays, tmp_path: Path):
+    path = tmp_path / "scene.npz"
+    np.savez(path, **{**scene_arrays, "format_version": version})
+    code, _, stderr = run_cli("info", str(path))
+    assert code == 2 and "format_version" in stderr
+    assert_clean(code, stderr)
+
+
 @FUZZ
 @given(payload=st.binary(max_size=300))
 def test_property_random_bytes_as_a_scene_image_or_trajectory(payload, tmp_path):
@@ -236,7 +247,8 @@ def test_eval_flags_that_would_silently_misbehave_are_refused(args, tmp_path: Pa
         str(tmp_path / "run"),
         *args,
     )
-    assert code == 2 and stderr.startswith("error: ")
+    # The flag itself is refused (not some later failure, such as the missing data set).
+    assert code == 2 and stderr.startswith("error: ") and args[0] in stderr
     assert_clean(code, stderr)
     assert not (tmp_path / "run").exists()
 
