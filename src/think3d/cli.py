@@ -46,6 +46,10 @@ app = typer.Typer(
 console = Console(stderr=True)
 output = Console()
 
+# The paper's reconstructor is Pi3 (what every reproduction command uses); THINK3D_BACKEND=da3
+# makes the Apache-2.0, CPU-sized Depth Anything 3 the default instead.
+DEFAULT_BACKEND = os.environ.get("THINK3D_BACKEND", "pi3")
+
 SceneArgument = Annotated[Path, typer.Argument(help="A scene .npz (see `think3d demo-scene`).")]
 
 
@@ -173,7 +177,10 @@ def reconstruct_command(
     ] = Path("scene.npz"),
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
     frames: Annotated[int, typer.Option(min=1, max=256, help="Frames to sample from --video.")] = 7,
-    backend: Annotated[str, typer.Option(help="'pi3' (learned) or 'colmap' (classical).")] = "pi3",
+    backend: Annotated[
+        str, typer.Option(help="pi3, da3 (Apache-2.0 weights, fast on CPU) or colmap.")
+    ] = DEFAULT_BACKEND,
+    preset: Annotated[str, typer.Option(help="da3: small (34 M) or base (135 M).")] = "small",
     weights: Annotated[
         Path | None, typer.Option(help="Pi3 model.safetensors (else THINK3D_PI3_WEIGHTS / hub).")
     ] = None,
@@ -193,7 +200,7 @@ def reconstruct_command(
     with console.status("loading images") as status:
         inputs = _load_inputs(images, video, frames)
         status.update("preparing the backend")
-        reconstructor = _reconstructor(backend, weights, device)
+        reconstructor = _reconstructor(backend, weights, device, preset)
         result = reconstruct(
             inputs,
             reconstructor,
@@ -244,7 +251,10 @@ def ask(
     protocol: Annotated[
         str | None, typer.Option(help="'native' tool calls or 'text' <tool_call> tags.")
     ] = None,
-    backend: Annotated[str, typer.Option(help="Reconstruction backend: pi3 or colmap.")] = "pi3",
+    backend: Annotated[
+        str, typer.Option(help="Reconstruction backend: pi3, da3 or colmap.")
+    ] = DEFAULT_BACKEND,
+    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
     weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
     device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
     timeout: Annotated[float, typer.Option(help="Seconds per model request.")] = 120.0,
@@ -278,7 +288,7 @@ def ask(
             )
         source = SceneSource.fixed(loaded)
     else:
-        source = SceneSource.lazy(inputs, _reconstructor(backend, weights, device))
+        source = SceneSource.lazy(inputs, _reconstructor(backend, weights, device, preset))
     agent = Think3DAgent(
         chat,
         protocol=protocol or spec.default_protocol,  # type: ignore[arg-type]
@@ -461,7 +471,10 @@ def evaluate(
     protocol: Annotated[str | None, typer.Option(help="native or text.")] = None,
     limit: Annotated[int | None, typer.Option(min=0, help="Only the first N samples.")] = None,
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
-    backend: Annotated[str, typer.Option(help="Reconstruction backend.")] = "pi3",
+    backend: Annotated[
+        str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 or colmap.")
+    ] = DEFAULT_BACKEND,
+    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
     weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
     device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
     api_key: Annotated[str | None, typer.Option(help="API key.")] = None,
@@ -493,7 +506,9 @@ def evaluate(
     )  # type: ignore[arg-type]
     samples = load_benchmark(benchmark, subset, data_dir)[:limit]
     reconstructor = (
-        None if policy in ("no-tools", "self-refine") else _reconstructor(backend, weights, device)
+        None
+        if policy in ("no-tools", "self-refine")
+        else _reconstructor(backend, weights, device, preset)
     )
 
     def scene_for(sample, images):
@@ -581,7 +596,10 @@ def cache_build(
     subset: Annotated[str, typer.Option(help="Which subset.")] = "tiny",
     shard: Annotated[str, typer.Option(help="i/n: this process takes every n-th sample.")] = "0/1",
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
-    backend: Annotated[str, typer.Option(help="Reconstruction backend.")] = "pi3",
+    backend: Annotated[
+        str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 or colmap.")
+    ] = DEFAULT_BACKEND,
+    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
     weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
     device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
 ) -> None:
@@ -591,7 +609,7 @@ def cache_build(
 
     index, count = _shard(shard)
     samples = load_benchmark(benchmark, subset, data_dir)[index::count]
-    reconstructor = _reconstructor(backend, weights, device)
+    reconstructor = _reconstructor(backend, weights, device, preset)
     hits = 0
     with _progress() as progress:
         task = progress.add_task(f"reconstructing {benchmark} shard {shard}", total=len(samples))
@@ -630,7 +648,10 @@ def rl_build_data(
         bool, typer.Option("--reconstruct/--no-reconstruct", help="Fill the scene cache.")
     ] = True,
     shard: Annotated[str, typer.Option(help="i/n: reconstruct every n-th item only.")] = "0/1",
-    backend: Annotated[str, typer.Option(help="Reconstruction backend.")] = "pi3",
+    backend: Annotated[
+        str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 or colmap.")
+    ] = DEFAULT_BACKEND,
+    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
     weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
     device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
 ) -> None:
@@ -654,7 +675,7 @@ def rl_build_data(
         f"of {chosen.pool} excluded)",
     )
     cache = SceneCache()
-    reconstructor = _reconstructor(backend, weights, device)
+    reconstructor = _reconstructor(backend, weights, device, preset)
     paths: dict[str, str | None] = {}
     mine = chosen.samples[index::count]
     with _progress() as progress:
@@ -759,14 +780,16 @@ def _load_inputs(images: list[Path] | None, video: Path | None, frames: int) -> 
     return sample_video_frames(video, frames) if video else load_images(images or [])
 
 
-def _reconstructor(backend: str, weights: Path | None, device: str):
+def _reconstructor(backend: str, weights: Path | None, device: str, preset: str = "small"):
     """A reconstruction backend from the command-line options."""
     from think3d.recon import create_backend
     from think3d.threads import current_threads
 
     options: dict[str, object] = {"threads": current_threads()}
-    if backend == "pi3":
+    if backend in ("pi3", "da3"):
         options |= {"weights": weights, "device": device}
+    if backend == "da3":
+        options["preset"] = preset
     return create_backend(backend, **options)
 
 

@@ -1,8 +1,9 @@
 """Reconstruction: images → Scene, through a backend registry and a content-addressed cache.
 
-Backends: ``pi3`` (our implementation of the Pi3 network; needs its weights) and ``colmap``
-(classical incremental SfM through pycolmap, CPU, no weights; sparse points). Both import
-their heavy dependencies only when created.
+Backends: ``pi3`` (our implementation of the Pi3 network, the paper's; CC BY-NC weights),
+``da3`` (our Depth Anything 3, SMALL/BASE with Apache-2.0 weights, seconds on a CPU) and
+``colmap`` (classical incremental SfM through pycolmap, CPU, no weights; sparse points). Each
+imports its heavy dependencies only when created.
 """
 
 from think3d.errors import MissingDependencyError
@@ -29,6 +30,17 @@ def _pi3(**options):  # lazy: importing think3d.recon must not import torch
     return Pi3Reconstructor(**options)
 
 
+def _da3(**options):
+    try:
+        from think3d.recon.da3.backend import DA3Reconstructor
+    except ImportError as exc:
+        raise MissingDependencyError(
+            f"the da3 backend needs PyTorch and OpenCV ({exc.name} is missing): "
+            "pip install 'think3d[recon]'"
+        ) from exc
+    return DA3Reconstructor(**options)
+
+
 def _colmap(**options):
     from think3d.recon.colmap import ColmapReconstructor
 
@@ -36,6 +48,7 @@ def _colmap(**options):
 
 
 register_backend("pi3", _pi3)
+register_backend("da3", _da3)
 register_backend("colmap", _colmap)
 
 __all__ = [
