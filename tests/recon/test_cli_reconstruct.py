@@ -92,3 +92,40 @@ def test_missing_weights_offline_is_one_clear_line(tmp_path: Path, monkeypatch):
 def test_images_or_video_but_not_both(tmp_path: Path):
     result = think3d("reconstruct", "-o", str(tmp_path / "s.npz"), cwd=tmp_path)
     assert result.returncode == 2 and "either IMAGES" in result.stderr
+
+
+def test_da3_images_then_a_cache_hit_and_missing_weights_say_where_to_get_them(tmp_path: Path):
+    from .tiny_da3 import write_tiny
+
+    weights = write_tiny(tmp_path / "da3.safetensors")
+    rng = np.random.default_rng(1)
+    paths = []
+    for k in range(3):
+        paths.append(str(tmp_path / f"view_{k}.png"))
+        Image.fromarray(rng.integers(0, 255, (96, 128, 3), dtype=np.uint8)).save(paths[-1])
+    args = [
+        "reconstruct",
+        *paths,
+        "--backend",
+        "da3",
+        "--weights",
+        str(weights),
+        "--device",
+        "cpu",
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        "-o",
+        str(tmp_path / "scene.npz"),
+    ]
+    first = think3d(*args, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert "cache miss" in first.stdout and "3 cameras" in first.stdout
+    assert "cache hit" in think3d(*args, cwd=tmp_path).stdout
+    scene = load_scene(tmp_path / "scene.npz")
+    assert scene.source["backend"] == "da3" and scene.num_cameras == 3
+    missing = think3d(
+        *args[:-6], "-o", str(tmp_path / "x.npz"), "--weights", "nope.safetensors", cwd=tmp_path
+    )
+    assert (
+        missing.returncode == 2 and "DA3-SMALL" in missing.stderr and "Apache-2.0" in missing.stderr
+    )

@@ -1,0 +1,101 @@
+"""Depth Anything 3 (SMALL, BASE) against our Pi3 on the same inputs, CPU, fp32.
+
+Run: ``.venv/bin/python bench/da3.py [--threads 2] [--cases 2x224x224,8x224x224,2x280x504,8x280x504]
+[--models da3-small,da3-base,pi3]``. Every case runs in its own process (clean peak RSS): a
+full-size network with random weights (the released widths; no checkpoint needed), one warm-up
+forward, then the median of ``--repeats`` timed forwards. 280 x 504 is the DA3 input of a 16:9
+frame (longer side 504). The ratio column is Pi3's seconds / the model's, measured in this run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+CASE = r"""
+import json, resource, sys, time
+import torch
+views, height, width, threads, repeats = (int(v) for v in sys.argv[2:7])
+model = sys.argv[1]
+torch.set_num_threads(threads)
+generator = torch.Generator().manual_seed(0)
+if model == "pi3":
+    from think3d.recon.pi3.network import Pi3
+    with torch.device("meta"):
+        network = Pi3()
+    x = torch.rand(1, views, 3, height, width, generator=generator)
+else:
+    from think3d.recon.da3.network import DA3Config, DA3Network
+    dim, features, channels = {"da3-small": (384, 64, (48, 96, 192, 384)),
+                               "da3-base": (768, 128, (96, 192, 384, 768))}[model]
+    config = DA3Config(preset=model[4:], dim=dim, depth=12, alt_start=4, out_layers=(5, 7, 9, 11),
+                       pos_grid=37, features=features, out_channels=channels,
+                       camera_hidden=(2 * dim, 2 * dim))
+    with torch.device("meta"):
+        network = DA3Network(config)
+    x = torch.randn(1, views, 3, height, width, generator=generator)
+network = network.to_empty(device="cpu")
+with torch.no_grad():
+    for name, tensor in network.state_dict().items():
+        tensor.copy_(torch.randn(tensor.shape, generator=generator) * 0.02)
+    if model == "pi3":
+        network.image_mean.copy_(torch.tensor([0.485, 0.456, 0.406]).reshape(1, 3, 1, 1))
+        network.image_std.copy_(torch.tensor([0.229, 0.224, 0.225]).reshape(1, 3, 1, 1))
+network.eval()
+times = []
+with torch.inference_mode():
+    network(x)
+    for _ in range(repeats):
+        start = time.perf_counter()
+        network(x)
+        times.append(time.perf_counter() - start)
+params = sum(p.numel() for p in network.parameters())
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+print(json.dumps({"seconds": sorted(times)[len(times) // 2], "peak_gib": peak, "params": params}))
+"""
+
+
+def run(model: str, case: tuple[int, int, int], threads: int, repeats: int) -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    result = subprocess.run(
+        [sys.executable, "-c", CASE, model, *map(str, case), str(threads), str(repeats)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--cases", default="2x224x224,8x224x224,2x280x504,8x280x504")
+    parser.add_argument("--models", default="da3-small,da3-base,pi3")
+    args = parser.parse_args()
+    models = args.models.split(",")
+    cases = [tuple(int(v) for v in case.split("x")) for case in args.cases.split(",")]
+    print(
+        f"{'views x H x W':>14} {'model':>10} {'params M':>9} {'seconds':>8} {'peak GiB':>9} "
+        f"{'Pi3 / this':>10}"
+    )
+    for case in cases:
+        results = {model: run(model, case, args.threads, args.repeats) for model in models}
+        for model, result in results.items():
+            ratio = (
+                f"{results['pi3']['seconds'] / result['seconds']:>9.1f}x"
+                if "pi3" in results
+                else ""
+            )
+            print(
+                f"{'x'.join(map(str, case)):>14} {model:>10} {result['params'] / 1e6:>9.1f} "
+                f"{result['seconds']:>8.2f} {result['peak_gib']:>9.2f} {ratio:>10}"
+            )
+
+
+if __name__ == "__main__":
+    main()
