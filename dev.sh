@@ -21,6 +21,8 @@ ensure_env() {
     "$PYTHON" -m venv "$VENV"
     "$VENV/bin/python" -m pip install --quiet --upgrade pip
     "$VENV/bin/python" -m pip install --quiet -e ".[dev,recon,agent,local,bench,rl]"
+    # Compile the numba render kernels once (cached on disk): later processes start fast.
+    "$VENV/bin/think3d" warmup
     echo "$want" > "$stamp"
 }
 

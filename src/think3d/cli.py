@@ -11,7 +11,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -27,12 +27,11 @@ from rich.table import Table
 
 from think3d._redact import redact_text
 from think3d.errors import Think3DError
-from think3d.geometry import ViewMode, ViewOptions
-from think3d.images import save_image
 from think3d.limits import MAX_RENDER_SIDE
-from think3d.render import RenderOptions, render_view
-from think3d.scene import load_scene
 from think3d.threads import default_threads, limit_threads
+
+if TYPE_CHECKING:
+    from think3d.geometry import ViewMode, ViewOptions
 
 __all__ = ["app", "main"]
 
@@ -93,6 +92,10 @@ def render(
     ] = None,
 ) -> None:
     """Render one view of a scene, as the Think3D tool does."""
+    from think3d.images import save_image
+    from think3d.render import RenderOptions, render_view
+    from think3d.scene import load_scene
+
     scene = load_scene(scene_path)
     started = time.perf_counter()
     result = render_view(
@@ -127,6 +130,8 @@ def views(
     ] = None,
 ) -> None:
     """Write a contact sheet: for each camera, ego left/right/up and global left/right/top-down."""
+    from think3d.images import save_image
+    from think3d.scene import load_scene
     from think3d.viz.sheet import CANONICAL_VIEWS, contact_sheet
 
     scene = load_scene(scene_path)
@@ -154,6 +159,7 @@ def demo_scene(
     ] = None,
 ) -> None:
     """Build a small synthetic room with colored objects and four cameras (exact geometry)."""
+    from think3d.images import save_image
     from think3d.synthetic import demo_room_views
 
     with console.status("ray-casting the demo room"):
@@ -185,6 +191,9 @@ def reconstruct_command(
         Path | None, typer.Option(help="Pi3 model.safetensors (else THINK3D_PI3_WEIGHTS / hub).")
     ] = None,
     device: Annotated[str, typer.Option(help="'auto', 'cpu', 'cuda', 'cuda:1', ...")] = "auto",
+    dtype: Annotated[
+        str, typer.Option(help="pi3/da3 precision: fp32 (default on CPU) or bf16 (~2x faster).")
+    ] = "auto",
     conf_threshold: Annotated[float, typer.Option(help="Keep sigmoid(conf) above this.")] = 0.1,
     max_points: Annotated[int, typer.Option(help="Cap on the points kept.")] = 1_000_000,
     cache: Annotated[bool, typer.Option(help="Read and fill the reconstruction cache.")] = True,
@@ -200,7 +209,7 @@ def reconstruct_command(
     with console.status("loading images") as status:
         inputs = _load_inputs(images, video, frames)
         status.update("preparing the backend")
-        reconstructor = _reconstructor(backend, weights, device, preset)
+        reconstructor = _reconstructor(backend, weights, device, preset, dtype)
         result = reconstruct(
             inputs,
             reconstructor,
@@ -280,6 +289,8 @@ def ask(
     options = {chr(ord("A") + k): text for k, text in enumerate(option or [])}
     task = Task(question=question, images=encode_inputs(inputs, max_side=1024), options=options)
     if scene is not None:
+        from think3d.scene import load_scene
+
         loaded = load_scene(scene)
         if loaded.num_cameras != len(inputs):
             raise Think3DError(
@@ -721,8 +732,27 @@ def rl_plot(
 
 
 @app.command()
+def warmup() -> None:
+    """Compile the render kernels once (numba caches them on disk), so that the first render of
+    every later process takes milliseconds instead of seconds."""
+    from think3d.render import RenderOptions, render_view
+    from think3d.synthetic import demo_room
+
+    started = time.perf_counter()
+    scene = demo_room(48, 36)
+    # Every kernel variant: global views with glyphs, ego views, fixed and depth-scaled splats.
+    for mode, splat, size in (("global", 3, 64), ("ego", 1, 48), ("global", 1, 32)):
+        render_view(
+            scene, 1, mode, 30.0, 20.0, size, options=RenderOptions(splat=splat, point_size="auto")
+        )
+    output.print(f"[green]render kernels ready[/] ({time.perf_counter() - started:.1f} s)")
+
+
+@app.command()
 def info(scene_path: SceneArgument) -> None:
     """Summarise a scene: points, cameras, bounds, source."""
+    from think3d.scene import load_scene
+
     scene = load_scene(scene_path)
     table = Table(title=f"{scene_path}  ·  {scene.num_points:,} points")
     for column in ("camera", "size", "center (world)", "forward", "fx, fy"):
@@ -751,6 +781,8 @@ def export(
     cameras: Annotated[Path | None, typer.Option(help="Write the cameras as JSON.")] = None,
 ) -> None:
     """Export a scene's points (PLY, for Open3D/MeshLab) and cameras (JSON)."""
+    from think3d.scene import load_scene
+
     if ply is None and cameras is None:
         raise Think3DError("nothing to export; pass --ply FILE and/or --cameras FILE")
     scene = load_scene(scene_path)
@@ -780,7 +812,9 @@ def _load_inputs(images: list[Path] | None, video: Path | None, frames: int) -> 
     return sample_video_frames(video, frames) if video else load_images(images or [])
 
 
-def _reconstructor(backend: str, weights: Path | None, device: str, preset: str = "small"):
+def _reconstructor(
+    backend: str, weights: Path | None, device: str, preset: str = "small", dtype: str = "auto"
+):
     """A reconstruction backend from the command-line options."""
     from think3d.recon import create_backend
     from think3d.threads import current_threads
@@ -788,6 +822,13 @@ def _reconstructor(backend: str, weights: Path | None, device: str, preset: str 
     options: dict[str, object] = {"threads": current_threads()}
     if backend in ("pi3", "da3"):
         options |= {"weights": weights, "device": device}
+        if dtype != "auto":
+            import torch
+
+            precisions = {"fp32": torch.float32, "bf16": torch.bfloat16}
+            if dtype not in precisions:
+                raise Think3DError(f"--dtype: {dtype!r}; use fp32 or bf16")
+            options["dtype"] = precisions[dtype]
     if backend == "da3":
         options["preset"] = preset
     return create_backend(backend, **options)
@@ -795,6 +836,8 @@ def _reconstructor(backend: str, weights: Path | None, device: str, preset: str 
 
 def _view_options(views: str, zoom: float, back_off: bool, fov: float) -> ViewOptions:
     """``--views paper`` is the paper's Eq. 3/4 exactly; ``ours`` takes the fine options."""
+    from think3d.geometry import ViewOptions
+
     if views == "paper":
         if fov != 110.0:
             raise Think3DError("--views paper keeps the anchor's intrinsics; drop --fov")

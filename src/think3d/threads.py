@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import sys
 
-import numba
 from threadpoolctl import threadpool_limits
 
 from think3d.errors import InvalidInputError
@@ -37,7 +36,11 @@ def limit_threads(threads: int) -> None:
     if threads < 1:
         raise InvalidInputError(f"threads: expected a positive integer, got {threads}")
     _limiter = threadpool_limits(limits=threads)
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    else:  # not imported yet (`think3d --help` never does): its pool starts at this size
+        os.environ.setdefault("NUMBA_NUM_THREADS", str(threads))
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(threads)
     _current = threads

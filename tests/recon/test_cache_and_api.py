@@ -120,7 +120,7 @@ def test_default_cache_dir_comes_from_the_environment(tmp_path: Path, monkeypatc
 def test_unknown_backend_lists_the_known_ones():
     from think3d.errors import InvalidInputError
 
-    with pytest.raises(InvalidInputError, match="colmap, pi3"):
+    with pytest.raises(InvalidInputError, match="colmap, da3, pi3"):
         reconstruct(images(), "vggt", cache=False)
 
 

@@ -36,6 +36,9 @@ class DA3Reconstructor:
         device: ``"auto"``, ``"cpu"``, ``"cuda"``, ...
         process_res: the longer side of the network's input (official default 504).
         conf_percentile: the confidence filter (see :data:`DA3_CONF_PERCENTILE`).
+        dtype: ``torch.float32`` (default; the official network's function) or
+            ``torch.bfloat16`` (autocast: about twice as fast on a CPU with bf16 support, at
+            about 1e-2 relative difference in depth; see ``bench/da3.py``).
         network: an already built network (tests); ``weights_id`` then names it.
     """
 
@@ -48,6 +51,7 @@ class DA3Reconstructor:
         device: str = "auto",
         process_res: int = DA3_PROCESS_RES,
         conf_percentile: float = DA3_CONF_PERCENTILE,
+        dtype: torch.dtype = torch.float32,
         network: DA3Network | torch.nn.Module | None = None,
         weights_id: str | None = None,
         threads: int | None = None,
@@ -55,6 +59,7 @@ class DA3Reconstructor:
         self.device = resolve_device(device)
         self.process_res = process_res
         self.conf_percentile = conf_percentile
+        self.dtype = dtype
         self.threads = threads
         self._network = network
         if network is not None:
@@ -66,8 +71,9 @@ class DA3Reconstructor:
 
     @property
     def weights_id(self) -> str:
-        # The preprocessing and filter are part of what produced a scene: in the cache key.
-        return f"{self._weights_id}:res{self.process_res}:p{self.conf_percentile:g}"
+        # The preprocessing, filter and precision are part of what made a scene: in the key.
+        precision = "" if self.dtype == torch.float32 else f":{str(self.dtype).split('.')[-1]}"
+        return f"{self._weights_id}:res{self.process_res}:p{self.conf_percentile:g}{precision}"
 
     def network(self) -> torch.nn.Module:
         if self._network is None:
@@ -90,7 +96,10 @@ class DA3Reconstructor:
         report("forward")
         if self.threads is not None and self.device.type == "cpu":
             torch.set_num_threads(self.threads)
-        with torch.inference_mode():
+        autocast = torch.autocast(
+            self.device.type, dtype=self.dtype, enabled=self.dtype != torch.float32
+        )
+        with torch.inference_mode(), autocast:
             output = network(batch)
         report("filter")
         return da3_points(
