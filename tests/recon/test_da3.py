@@ -191,3 +191,20 @@ def test_the_backend_runs_on_a_tiny_checkpoint(tiny):
     assert [(c.width, c.height) for c in scene.cameras] == [(80, 60)] * 3
     assert np.allclose(scene.cameras[0].c2w, np.eye(4), atol=1e-5)
     assert scene.source["backend"] == "da3" and "res56" in scene.source["weights"]
+
+
+def test_a_file_that_is_not_a_checkpoint_is_an_input_error(tmp_path):
+    path = tmp_path / "model.safetensors"
+    path.write_bytes(b"\x00" * 64)
+    with pytest.raises(InvalidInputError, match="not a readable .safetensors"):
+        load_da3(path)
+    with pytest.raises(InvalidInputError, match="no DA3 checkpoint"):
+        load_da3(tmp_path / "missing")
+
+
+def test_large_and_giant_widths_are_refused_with_the_reason(tmp_path):
+    from think3d.recon.da3.network import DA3Config
+
+    shapes = {"backbone.pretrained.patch_embed.proj.weight": (1024, 3, 14, 14)}
+    with pytest.raises(ValueError, match="CC BY-NC"):
+        DA3Config.from_shapes(shapes)

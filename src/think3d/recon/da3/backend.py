@@ -37,8 +37,9 @@ class DA3Reconstructor:
         process_res: the longer side of the network's input (official default 504).
         conf_percentile: the confidence filter (see :data:`DA3_CONF_PERCENTILE`).
         dtype: ``torch.float32`` (default; the official network's function) or
-            ``torch.bfloat16`` (autocast: about twice as fast on a CPU with bf16 support, at
-            about 1e-2 relative difference in depth; see ``bench/da3.py``).
+            ``torch.bfloat16`` (autocast: 0.3-0.6x the fp32 time on a CPU with bf16 support,
+            at a few 1e-3 relative difference in depth with random weights; ``bench/da3.py
+            --bf16`` measures it on your machine).
         network: an already built network (tests); ``weights_id`` then names it.
     """
 
