@@ -196,7 +196,7 @@ def test_the_backend_runs_on_a_tiny_checkpoint(tiny):
 def test_a_file_that_is_not_a_checkpoint_is_an_input_error(tmp_path):
     path = tmp_path / "model.safetensors"
     path.write_bytes(b"\x00" * 64)
-    with pytest.raises(InvalidInputError, match="not a readable .safetensors"):
+    with pytest.raises(InvalidInputError, match=r"not a readable \.safetensors"):
         load_da3(path)
     with pytest.raises(InvalidInputError, match="no DA3 checkpoint"):
         load_da3(tmp_path / "missing")
