@@ -732,6 +732,50 @@ def rl_plot(
 
 
 @app.command()
+def mcp(
+    root: Annotated[
+        list[Path] | None,
+        typer.Option(help="A folder clients may read images, videos and scenes from (repeat)."),
+    ] = None,
+    http: Annotated[bool, typer.Option(help="Streamable HTTP instead of stdio.")] = False,
+    host: Annotated[str, typer.Option(help="HTTP: the address to bind.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535, help="HTTP: the port.")] = 8765,
+    token: Annotated[
+        str | None,
+        typer.Option(help="HTTP: require 'Authorization: Bearer TOKEN' (else THINK3D_MCP_TOKEN)."),
+    ] = None,
+) -> None:
+    """Serve the 3D toolkit (reconstruct, render_view, ...) to MCP clients (Claude, Cursor, ...)."""
+    from think3d.serve.mcp_tools import SceneStore, bearer_guard, build_mcp_server, default_roots
+    from think3d.threads import current_threads
+
+    threads = current_threads()
+    store = SceneStore(
+        roots=default_roots(root),
+        backend_options={name: {"threads": threads} for name in ("pi3", "da3", "colmap")},
+    )
+    server = build_mcp_server(store)
+    if not http:
+        server.run("stdio")
+        return
+    import uvicorn
+
+    secret = token or os.environ.get("THINK3D_MCP_TOKEN")
+    loopback = host in ("127.0.0.1", "localhost", "::1")
+    if not loopback and not secret:
+        raise Think3DError(
+            f"--host {host} exposes the server beyond this machine: set --token or "
+            "THINK3D_MCP_TOKEN (clients then send 'Authorization: Bearer TOKEN')"
+        )
+    app = server.streamable_http_app(host=host)
+    if secret:
+        app = bearer_guard(app, secret)
+    roots = ", ".join(map(str, store.roots))
+    console.print(f"think3d MCP server on http://{host}:{port}/mcp (roots: {roots})")
+    uvicorn.run(app, host=host, port=port, log_level="warning")
+
+
+@app.command()
 def warmup() -> None:
     """Compile the render kernels once (numba caches them on disk), so that the first render of
     every later process takes milliseconds instead of seconds."""

@@ -1,0 +1,251 @@
+"""``think3d mcp``: the 3D toolkit as Model Context Protocol tools (official ``mcp`` 2.x SDK).
+
+Tools: ``reconstruct`` (images or a video → a scene id, through the reconstruction cache),
+``open_scene`` (a scene ``.npz`` → a scene id), ``render_view`` (the Think3D tool: same
+validation, error texts, captions and renderer as the agent), ``scene_info`` and
+``list_scenes``. Paths a client sends must lie inside the roots named on the command line.
+A scene id is the content address of the scene (the cache key of a reconstruction, the SHA-256
+of an opened file), so the same inputs always give the same id.
+"""
+
+# No `from __future__ import annotations`: the SDK reads the tools' annotations at runtime.
+import hashlib
+import hmac
+import os
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import anyio
+
+from think3d._io import inside
+from think3d.agent.tool import (
+    RENDER_SIZE,
+    RENDER_VIEW,
+    ToolError,
+    render_tool_view,
+    validate_arguments,
+)
+from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
+from think3d.images import encode_image
+from think3d.scene import Scene, load_scene
+
+try:
+    from mcp.server.mcpserver import Context, Image, MCPServer
+    from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
+except ImportError as exc:  # the CLI imports this module only for `think3d mcp`
+    raise MissingDependencyError(
+        "think3d mcp needs the MCP SDK: pip install 'think3d[serve]'"
+    ) from exc
+
+__all__ = ["SceneStore", "build_mcp_server"]
+
+_STAGES = ("load images", "load", "preprocess", "forward", "filter")
+
+
+@dataclass
+class SceneStore:
+    """The scenes a server has made or opened, by id; inputs confined to ``roots``."""
+
+    roots: Sequence[Path]
+    backend_options: dict[str, Any] = field(default_factory=dict)
+    scenes: dict[str, Scene] = field(default_factory=dict)
+    renders: dict[str, int] = field(default_factory=dict)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def path(self, text: str) -> Path:
+        """``text`` as a path inside one of the roots (relative paths: against the first)."""
+        if not isinstance(text, str) or not text:
+            raise InvalidInputError("a path must be non-empty text")
+        for root in self.roots:
+            try:
+                return inside(root, text)
+            except InvalidInputError:
+                continue
+        roots = ", ".join(str(r) for r in self.roots)
+        raise InvalidInputError(
+            f"{text}: outside the allowed roots ({roots}); start think3d mcp with --root"
+        )
+
+    def add(self, scene_id: str, scene: Scene) -> str:
+        with self._lock:
+            self.scenes[scene_id] = scene
+        return scene_id
+
+    def get(self, scene_id: str) -> Scene:
+        scene = self.scenes.get(scene_id)
+        if scene is None:
+            known = ", ".join(sorted(self.scenes)) or "none yet"
+            raise InvalidInputError(
+                f"unknown scene id {scene_id!r}; call reconstruct or open_scene first "
+                f"(known: {known})"
+            )
+        return scene
+
+    def next_render(self, scene_id: str) -> int:
+        with self._lock:
+            self.renders[scene_id] = self.renders.get(scene_id, 0) + 1
+            return self.renders[scene_id]
+
+
+def summary(scene_id: str, scene: Scene) -> dict[str, Any]:
+    """What a client learns about a scene: its id, size, cameras and bounds."""
+    low, high = scene.points.min(axis=0), scene.points.max(axis=0)
+    return {
+        "scene_id": scene_id,
+        "cameras": scene.num_cameras,
+        "points": scene.num_points,
+        "bounds": {"min": low.round(4).tolist(), "max": high.round(4).tolist()},
+        "camera_sizes": [[c.width, c.height] for c in scene.cameras],
+        "backend": scene.source.get("backend"),
+    }
+
+
+def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPServer:
+    """The MCP server over ``store``."""
+    server = MCPServer(
+        name="think3d",
+        instructions=(
+            "Reconstruct a scene once from a few photos or a video (reconstruct, or open_scene "
+            "for a saved .npz), then render novel views of it with render_view to reason about "
+            "space. " + " ".join(RENDER_VIEW.sentences())
+        ),
+    )
+
+    def fail(exc: Exception) -> MCPToolError:
+        return MCPToolError(str(exc))
+
+    @server.tool()
+    async def reconstruct(
+        ctx: Context,
+        images: list[str] | None = None,
+        video: str | None = None,
+        frames: int = 7,
+        backend: str = "pi3",
+    ) -> dict[str, Any]:
+        """Reconstruct a 3D scene (colored points and one camera per image) from image files in
+        camera order, or from `frames` frames of a video. Returns a scene_id for render_view.
+        Backends: pi3 (the paper's), da3 (fast on CPU) or colmap. Cached: same inputs are free.
+        """
+        from think3d.recon import create_backend
+        from think3d.recon import reconstruct as run_reconstruction
+        from think3d.recon.preprocess import sample_video_frames
+
+        try:
+            if (images is None) == (video is None):
+                raise InvalidInputError("give either images (a list of paths) or video (a path)")
+            if video is not None:
+                if not 1 <= frames <= 256:
+                    raise InvalidInputError(f"frames: must be 1 to 256, got {frames}")
+                inputs: list[Any] = sample_video_frames(store.path(video), frames)
+            else:
+                if not images:
+                    raise InvalidInputError("images: give at least one image path")
+                inputs = [store.path(p) for p in images]
+            reconstructor = create_backend(backend, **store.backend_options.get(backend, {}))
+        except Think3DError as exc:
+            raise fail(exc) from None
+
+        stages: list[str] = []
+
+        def progress(stage: str) -> None:  # called from the worker thread
+            stages.append(stage)
+            done = _STAGES.index(stage) + 1 if stage in _STAGES else len(stages)
+            anyio.from_thread.run(ctx.report_progress, done, len(_STAGES), stage)
+
+        try:
+            result = await anyio.to_thread.run_sync(
+                lambda: run_reconstruction(inputs, reconstructor, progress=progress)
+            )
+        except Think3DError as exc:
+            raise fail(exc) from None
+        store.add(result.key, result.scene)
+        return {**summary(result.key, result.scene), "cache_hit": result.cache_hit}
+
+    @server.tool()
+    def open_scene(path: str) -> dict[str, Any]:
+        """Open a scene file (.npz written by think3d reconstruct or demo-scene) and return its
+        scene_id for render_view."""
+        try:
+            file = store.path(path)
+            scene = load_scene(file)
+            scene_id = hashlib.sha256(file.read_bytes()).hexdigest()
+        except (Think3DError, OSError) as exc:
+            raise fail(exc) from None
+        return summary(store.add(scene_id, scene), scene)
+
+    @server.tool(
+        description=RENDER_VIEW.description + " scene_id: from reconstruct or open_scene.",
+        structured_output=False,
+    )
+    async def render_view(
+        scene_id: str, camera: int, mode: str, azimuth: float, elevation: float
+    ) -> list[Any]:
+        try:
+            scene = store.get(scene_id)
+        except Think3DError as exc:
+            raise fail(exc) from None
+        arguments = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
+        checked = validate_arguments(arguments, scene.num_cameras, spec=RENDER_VIEW)
+        if isinstance(checked, ToolError):
+            raise MCPToolError(checked.message)
+        number = store.next_render(scene_id)
+
+        def draw() -> tuple[bytes, str]:
+            result, caption = render_tool_view(RENDER_VIEW, scene, checked, number, render_size)
+            return encode_image(result.image, "png"), caption
+
+        data, caption = await anyio.to_thread.run_sync(draw)
+        pose = (
+            f"camera={checked.camera} mode={checked.mode} azimuth={checked.azimuth:g} "
+            f"elevation={checked.elevation:g}"
+        )
+        return [Image(data=data, format="png"), f"{caption} [{pose}; scene {scene_id[:12]}]"]
+
+    @server.tool()
+    def scene_info(scene_id: str) -> dict[str, Any]:
+        """Cameras, point count and bounds of a scene."""
+        try:
+            return summary(scene_id, store.get(scene_id))
+        except Think3DError as exc:
+            raise fail(exc) from None
+
+    @server.tool()
+    def list_scenes() -> list[dict[str, Any]]:
+        """The scenes reconstructed or opened in this session."""
+        return [summary(scene_id, scene) for scene_id, scene in sorted(store.scenes.items())]
+
+    return server
+
+
+def default_roots(roots: Sequence[str | os.PathLike[str]] | None) -> list[Path]:
+    """The roots a client's paths must lie in: the given ones, else the working directory."""
+    return [Path(r).resolve() for r in roots] if roots else [Path.cwd().resolve()]
+
+
+def bearer_guard(app: Any, token: str) -> Any:
+    """An ASGI wrapper that answers 401 to HTTP requests without ``Authorization: Bearer
+    <token>`` (lifespan and other scopes pass through)."""
+    expected = f"Bearer {token}".encode()
+
+    async def guarded(scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] == "http":
+            headers = dict(scope.get("headers") or [])
+            if not hmac.compare_digest(headers.get(b"authorization", b""), expected):
+                await send(
+                    {
+                        "type": "http.response.start",
+                        "status": 401,
+                        "headers": [
+                            (b"content-type", b"text/plain"),
+                            (b"www-authenticate", b"Bearer"),
+                        ],
+                    }
+                )
+                await send({"type": "http.response.body", "body": b"missing or wrong bearer token"})
+                return
+        await app(scope, receive, send)
+
+    return guarded
