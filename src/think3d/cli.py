@@ -776,6 +776,70 @@ def mcp(
 
 
 @app.command()
+def serve(
+    model: Annotated[str, typer.Option(help="The backend model spec (see README).")],
+    api_key: Annotated[str | None, typer.Option(help="Backend API key.")] = None,
+    max_renders: Annotated[int, typer.Option(min=0, max=64, help="Render budget K.")] = 3,
+    policy: Annotated[str, typer.Option(help="think3d, no-tools, self-refine, fixed, random.")] = (
+        "think3d"
+    ),
+    protocol: Annotated[str | None, typer.Option(help="native or text.")] = None,
+    views: Annotated[str, typer.Option(help="'ours' or 'paper'.")] = "ours",
+    backend: Annotated[
+        str, typer.Option(help="Reconstruction backend: pi3, da3 or colmap.")
+    ] = DEFAULT_BACKEND,
+    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
+    weights: Annotated[Path | None, typer.Option(help="Reconstruction weights file.")] = None,
+    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+    host: Annotated[str, typer.Option(help="Address to bind.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535, help="Port.")] = 8100,
+    out: Annotated[Path, typer.Option(help="Folder for the trajectories.")] = Path("runs/serve"),
+    concurrency: Annotated[
+        int, typer.Option(min=1, max=1024, help="Episodes in flight at once.")
+    ] = 16,
+    fetch_urls: Annotated[
+        bool, typer.Option(help="Fetch http(s) image URLs (off: data URLs only).")
+    ] = False,
+    timeout: Annotated[float, typer.Option(help="Seconds per backend request.")] = 120.0,
+) -> None:
+    """Serve Think3D(model) as an OpenAI-compatible chat model (lmms-eval, VLMEvalKit, ...)."""
+    from think3d.agent import Policy, Think3DAgent
+    from think3d.models.spec import create_model, parse_model_spec
+    from think3d.serve.chat_endpoint import ServeSettings, build_app, served_name
+
+    _check_finite(positive=True, timeout=timeout)
+    spec = parse_model_spec(model)
+    chat = create_model(spec, api_key=api_key, timeout=timeout)
+    agent = Think3DAgent(
+        chat,
+        protocol=protocol or spec.default_protocol,  # type: ignore[arg-type]
+        max_renders=max_renders,
+        policy=Policy(policy),  # type: ignore[arg-type]
+        tool=_tool(None, views),
+    )
+    reconstructor = (
+        None
+        if policy in ("no-tools", "self-refine")
+        else _reconstructor(backend, weights, device, preset)
+    )
+    settings = ServeSettings(
+        name=served_name(model), out=out, concurrency=concurrency, fetch_urls=fetch_urls
+    )
+    import uvicorn
+
+    console.print(
+        f"Think3D({spec.model}) as {settings.name} on http://{host}:{port}/v1 "
+        f"(trajectories in {out})"
+    )
+    uvicorn.run(
+        build_app(agent, reconstructor or backend, settings),
+        host=host,
+        port=port,
+        log_level="warning",
+    )
+
+
+@app.command()
 def warmup() -> None:
     """Compile the render kernels once (numba caches them on disk), so that the first render of
     every later process takes milliseconds instead of seconds."""
