@@ -1,0 +1,146 @@
+"""`think3d serve` with the real openai client on loopback, in front of a scripted backend."""
+
+from __future__ import annotations
+
+import base64
+import json
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import openai
+import pytest
+
+from think3d.agent import Think3DAgent
+from think3d.images import encode_image
+from think3d.serve.chat_endpoint import ServeSettings, build_app
+
+from ..agent.conftest import make_model
+from ..chat_server import ChatServer, error, reply
+from .conftest import running
+
+
+class RoomBackend:
+    """A real reconstructor that returns the demo room for any four images (offline)."""
+
+    name = "room"
+    weights_id = "room-v1"
+
+    def __init__(self, room) -> None:
+        self.room = room
+
+    def reconstruct(self, images, settings, progress=None):
+        assert len(images) == self.room.num_cameras
+        return self.room
+
+
+def data_url(image: np.ndarray) -> str:
+    return "data:image/png;base64," + base64.b64encode(encode_image(image, "png")).decode()
+
+
+def request_messages(room_images, question="Where is the red cube? (A) left (B) right"):
+    parts = [{"type": "text", "text": question}]
+    parts += [{"type": "image_url", "image_url": {"url": data_url(i)}} for i in room_images]
+    return [{"role": "user", "content": parts}]
+
+
+def responder(body):
+    if not any(m["role"] == "tool" for m in body["messages"]):
+        arguments = {"camera": 1, "mode": "global", "azimuth": 30, "elevation": 20}
+        return reply("Let me look.", [{"arguments": arguments}])
+    return reply("<answer>B</answer>")
+
+
+@pytest.fixture
+def serve(room, tmp_path, monkeypatch):
+    monkeypatch.setenv("THINK3D_CACHE_DIR", str(tmp_path / "cache"))
+
+    def start(backend_server, concurrency=16):
+        agent = Think3DAgent(make_model(backend_server, attempts=2))
+        settings = ServeSettings(
+            name="think3d/scripted", out=tmp_path / "runs", concurrency=concurrency
+        )
+        return running(build_app(agent, RoomBackend(room), settings))
+
+    return start
+
+
+def client_for(url: str) -> openai.OpenAI:
+    return openai.OpenAI(api_key="unused", base_url=f"{url}/v1", max_retries=0, timeout=60)
+
+
+def test_a_whole_episode_with_a_render(serve, room_images, tmp_path: Path):
+    with ChatServer(responder=responder) as backend, serve(backend) as url:
+        client = client_for(url)
+        assert [m.id for m in client.models.list().data] == ["think3d/scripted"]
+        raw = client.chat.completions.with_raw_response.create(
+            model="think3d/scripted", messages=request_messages(room_images)
+        )
+        completion = raw.parse()
+    assert completion.choices[0].message.content == "<answer>B</answer>"
+    assert completion.usage.prompt_tokens == 200 and completion.usage.completion_tokens == 40
+    trajectory = raw.headers["x-think3d-trajectory"]
+    extra = completion.model_extra["think3d"]
+    assert extra["trajectory"] == trajectory and extra["renders"] == 1
+    saved = json.loads((tmp_path / "runs" / trajectory / "trajectory.json").read_text())
+    assert saved["renders"] == 1 and "(A) left (B) right" in saved["task"]["question"]
+    # The backend saw the harness's question as written, and all four images.
+    first = backend.requests[0]["messages"][1]["content"]
+    assert sum(part["type"] == "image_url" for part in first) == 4
+
+
+@pytest.mark.parametrize(
+    "messages",
+    [
+        [],
+        [{"role": "user", "content": [{"type": "image_url", "image_url": {"url": "ftp://x"}}]}],
+        [
+            {
+                "role": "user",
+                "content": [{"type": "image_url", "image_url": {"url": "http://x/a.png"}}],
+            }
+        ],
+        [{"role": "user", "content": [{"type": "audio"}]}],
+        [{"role": "user", "content": "   "}],
+    ],
+)
+def test_a_bad_request_is_a_400(messages, serve):
+    with (
+        ChatServer(responder=responder) as backend,
+        serve(backend) as url,
+        pytest.raises(openai.BadRequestError) as caught,
+    ):
+        client_for(url).chat.completions.create(model="think3d/scripted", messages=messages)
+    assert caught.value.status_code == 400 and caught.value.body["message"]
+
+
+def test_a_backend_failure_is_a_502(serve, room_images):
+    with (
+        ChatServer(responder=lambda body: error(500)) as backend,
+        serve(backend) as url,
+        pytest.raises(openai.InternalServerError) as caught,
+    ):
+        client_for(url).chat.completions.create(
+            model="think3d/scripted", messages=request_messages(room_images)
+        )
+    assert (
+        caught.value.status_code == 502 and "backend model failed" in caught.value.body["message"]
+    )
+
+
+def test_sixteen_concurrent_requests(serve, room_images):
+    with ChatServer(responder=responder, delay=0.05) as backend, serve(backend) as url:
+        client = client_for(url)
+
+        def ask(k: int):
+            return client.chat.completions.with_raw_response.create(
+                model="think3d/scripted",
+                messages=request_messages(room_images, f"Question {k}? (A) left (B) right"),
+            )
+
+        with ThreadPoolExecutor(16) as pool:
+            responses = list(pool.map(ask, range(16)))
+    contents = [r.parse().choices[0].message.content for r in responses]
+    assert contents == ["<answer>B</answer>"] * 16
+    assert len({r.headers["x-think3d-trajectory"] for r in responses}) == 16
+    assert len(backend.requests) == 32  # two turns each
