@@ -1,0 +1,163 @@
+"""`think3d mcp` driven by the SDK's own client: in process, over stdio and over HTTP."""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import io
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from think3d.serve.mcp_tools import SceneStore, build_mcp_server
+from think3d.synthetic import demo_room
+
+from ..recon.tiny_da3 import write_tiny
+from ..test_cli import think3d
+
+mcp = pytest.importorskip("mcp")
+from mcp import Client, StdioServerParameters  # noqa: E402
+
+POSE = {"camera": 2, "mode": "global", "azimuth": 45, "elevation": 30}
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("mcp")
+    demo_room(96, 72).save(root / "room.npz")
+    rng = np.random.default_rng(0)
+    for k in range(3):
+        Image.fromarray(rng.integers(0, 255, (60, 80, 3), dtype=np.uint8)).save(root / f"v{k}.png")
+    write_tiny(root / "da3.safetensors")
+    return root
+
+
+def pixels(content) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(base64.b64decode(content.data))).convert("RGB"))
+
+
+def test_tools_schemas_renders_and_errors_in_process(folder: Path, tmp_path: Path):
+    server = build_mcp_server(SceneStore(roots=[folder]))
+
+    async def session():
+        async with Client(server) as client:
+            tools = {t.name: t for t in (await client.list_tools()).tools}
+            opened = await client.call_tool("open_scene", {"path": "room.npz"})
+            scene_id = opened.structured_content["scene_id"]
+            rendered = await client.call_tool("render_view", {"scene_id": scene_id, **POSE})
+            bad_camera = await client.call_tool(
+                "render_view", {"scene_id": scene_id, **POSE, "camera": 9}
+            )
+            outside = await client.call_tool("open_scene", {"path": str(tmp_path / "x.npz")})
+            unknown = await client.call_tool("scene_info", {"scene_id": "nope"})
+            listed = await client.call_tool("list_scenes", {})
+            return tools, opened, rendered, bad_camera, outside, unknown, listed
+
+    tools, opened, rendered, bad_camera, outside, unknown, listed = asyncio.run(session())
+    assert set(tools) == {"reconstruct", "open_scene", "render_view", "scene_info", "list_scenes"}
+    schema = tools["render_view"].input_schema
+    assert schema["properties"]["camera"]["type"] == "integer"
+    assert set(schema["required"]) == {"scene_id", "camera", "mode", "azimuth", "elevation"}
+    assert "azimuth > 0" in tools["render_view"].description
+    assert opened.structured_content["cameras"] == 4
+    image, caption = rendered.content
+    assert image.mime_type == "image/png"
+    assert caption.text.startswith("Render 1: camera 2, global, azimuth 45°, elevation 30°")
+    assert "camera=2 mode=global azimuth=45 elevation=30" in caption.text
+    # The pixels are exactly what `think3d render` writes for the same arguments.
+    cli = think3d(
+        "render", str(folder / "room.npz"), "-o", str(tmp_path / "cli.png"),
+        "--camera", "2", "--mode", "global", "--azimuth", "45", "--elevation", "30",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert cli.returncode == 0, cli.stderr
+    assert np.array_equal(
+        pixels(image), np.asarray(Image.open(tmp_path / "cli.png").convert("RGB"))
+    )
+    assert bad_camera.is_error and "camera 9 does not exist" in bad_camera.content[0].text
+    assert outside.is_error and "outside the allowed roots" in outside.content[0].text
+    assert unknown.is_error and "unknown scene id" in unknown.content[0].text
+    assert len(listed.structured_content["result"]) == 1
+
+
+def test_reconstruct_over_stdio_with_progress(folder: Path, tmp_path: Path):
+    env = {
+        **os.environ,
+        "THINK3D_DA3_WEIGHTS": str(folder / "da3.safetensors"),
+        "THINK3D_CACHE_DIR": str(tmp_path / "cache"),
+    }
+    parameters = StdioServerParameters(
+        command=sys.executable, args=["-m", "think3d", "mcp", "--root", str(folder)], env=env
+    )
+    progress: list[tuple[float, str | None]] = []
+
+    async def on_progress(value, total, message):
+        progress.append((value, message))
+
+    async def session():
+        async with Client(parameters) as client:
+            made = await client.call_tool(
+                "reconstruct",
+                {"images": ["v0.png", "v1.png", "v2.png"], "backend": "da3"},
+                progress_callback=on_progress,
+            )
+            again = await client.call_tool(
+                "reconstruct", {"images": ["v0.png", "v1.png", "v2.png"], "backend": "da3"}
+            )
+            scene_id = made.structured_content["scene_id"]
+            view = await client.call_tool(
+                "render_view", {"scene_id": scene_id, **POSE, "camera": 1}
+            )
+            return made, again, view
+
+    made, again, view = asyncio.run(session())
+    assert not made.is_error, made.content
+    assert made.structured_content["cameras"] == 3 and not made.structured_content["cache_hit"]
+    assert again.structured_content["cache_hit"]
+    assert again.structured_content["scene_id"] == made.structured_content["scene_id"]
+    assert {message for _, message in progress} >= {"forward", "filter"}
+    assert not view.is_error and view.content[0].mime_type == "image/png"
+
+
+@pytest.mark.parametrize("token", [None, "s3cret-token"])
+def test_streamable_http_on_loopback(folder: Path, token):
+    from think3d.serve.mcp_tools import bearer_guard
+
+    from .conftest import running
+
+    app = build_mcp_server(SceneStore(roots=[folder])).streamable_http_app()
+    if token:
+        app = bearer_guard(app, token)
+
+    async def session(url, headers):
+        import httpx2 as httpx
+        from mcp.client.streamable_http import streamable_http_client
+
+        async with (
+            httpx.AsyncClient(headers=headers) as http,
+            Client(streamable_http_client(url, http_client=http)) as client,
+        ):
+            opened = await client.call_tool("open_scene", {"path": "room.npz"})
+            scene_id = opened.structured_content["scene_id"]
+            return await client.call_tool("render_view", {"scene_id": scene_id, **POSE})
+
+    with running(app) as base:
+        url = f"{base}/mcp"
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        rendered = asyncio.run(session(url, headers))
+        if token:
+            import httpx2 as httpx
+
+            with httpx.Client() as http:
+                refused = http.post(url, json={}, headers={"Authorization": "Bearer wrong"})
+            assert refused.status_code == 401
+    assert not rendered.is_error and rendered.content[0].mime_type == "image/png"
+
+
+def test_the_http_command_refuses_to_bind_beyond_loopback_without_a_token(tmp_path):
+    result = think3d("mcp", "--http", "--host", "0.0.0.0", cwd=tmp_path)
+    assert result.returncode == 2 and "--token" in result.stderr
