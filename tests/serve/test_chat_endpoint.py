@@ -144,3 +144,20 @@ def test_sixteen_concurrent_requests(serve, room_images):
     assert contents == ["<answer>B</answer>"] * 16
     assert len({r.headers["x-think3d-trajectory"] for r in responses}) == 16
     assert len(backend.requests) == 32  # two turns each
+
+
+def test_the_request_shape_lmms_eval_sends(serve, room_images):
+    # lmms-eval's openai_compatible_chat: the task's messages (a system turn may come first, text
+    # and base64 data-URL image parts), model, max_tokens and temperature.
+    messages = [
+        {"role": "system", "content": [{"type": "text", "text": "You are a helpful assistant."}]},
+        *request_messages(room_images, "Answer with the option's letter. (A) left (B) right"),
+    ]
+    with ChatServer(responder=responder) as backend, serve(backend) as url:
+        completion = client_for(url).chat.completions.create(
+            model="think3d/scripted", messages=messages, max_tokens=1024, temperature=0
+        )
+    assert completion.choices[0].message.content == "<answer>B</answer>"
+    question = backend.requests[0]["messages"][1]["content"][0]["text"]
+    assert "Answer with the option's letter. (A) left (B) right" in question
+    assert "helpful assistant" not in json.dumps(backend.requests[0])

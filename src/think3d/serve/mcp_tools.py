@@ -107,6 +107,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
     """The MCP server over ``store``."""
     server = MCPServer(
         name="think3d",
+        log_level="WARNING",  # the SDK configures logging; INFO would log every request
         instructions=(
             "Reconstruct a scene once from a few photos or a video (reconstruct, or open_scene "
             "for a saved .npz), then render novel views of it with render_view to reason about "
