@@ -61,7 +61,10 @@ def inside(root: str | os.PathLike[str], path: str | os.PathLike[str]) -> Path:
         InvalidInputError: the path leaves ``root`` (``..``, an absolute path, a link out).
     """
     base = Path(root).resolve()
-    resolved = (base / path).resolve()
+    try:
+        resolved = (base / path).resolve()
+    except (OSError, ValueError) as exc:  # a NUL byte, a loop of links
+        raise InvalidInputError(f"{path!r}: not a usable path ({exc})") from None
     if not resolved.is_relative_to(base):
         raise InvalidInputError(f"{path}: lies outside {base}; refusing to use it")
     return resolved

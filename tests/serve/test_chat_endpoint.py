@@ -10,13 +10,17 @@ from pathlib import Path
 import numpy as np
 import openai
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from think3d.agent import Think3DAgent
+from think3d.errors import InvalidInputError
 from think3d.images import encode_image
-from think3d.serve.chat_endpoint import ServeSettings, build_app
+from think3d.serve.chat_endpoint import ServeSettings, build_app, task_from_request
 
 from ..agent.conftest import make_model
 from ..chat_server import ChatServer, error, reply
+from ..strategies import JSON_VALUES, fuzz
 from .conftest import running
 
 
@@ -161,3 +165,55 @@ def test_the_request_shape_lmms_eval_sends(serve, room_images):
     question = backend.requests[0]["messages"][1]["content"][0]["text"]
     assert "Answer with the option's letter. (A) left (B) right" in question
     assert "helpful assistant" not in json.dumps(backend.requests[0])
+
+
+near_request = st.fixed_dictionaries(
+    {
+        "messages": st.lists(
+            st.fixed_dictionaries(
+                {"role": st.sampled_from(["user", "system", "assistant", "tool"]) | JSON_VALUES},
+                optional={
+                    "content": JSON_VALUES
+                    | st.lists(
+                        st.fixed_dictionaries(
+                            {"type": st.sampled_from(["text", "image_url", "audio"]) | JSON_VALUES},
+                            optional={
+                                "text": JSON_VALUES,
+                                "image_url": st.fixed_dictionaries(
+                                    {
+                                        "url": st.sampled_from(
+                                            [
+                                                "data:image/png;base64,AAAA",
+                                                "data:x",
+                                                "http://h/a.png",
+                                                "file:///etc/passwd",
+                                            ]
+                                        )
+                                        | JSON_VALUES
+                                    }
+                                )
+                                | JSON_VALUES,
+                            },
+                        )
+                        | JSON_VALUES,
+                        max_size=3,
+                    )
+                },
+            )
+            | JSON_VALUES,
+            max_size=3,
+        )
+        | JSON_VALUES
+    }
+)
+
+
+@fuzz(5)
+@given(body=near_request | JSON_VALUES)
+def test_property_any_request_body_is_a_task_or_a_bad_request(body):
+    try:
+        task, images = task_from_request(body)
+    except InvalidInputError as exc:
+        assert str(exc) and "\n" not in str(exc)
+    else:
+        assert task.question.strip() and len(task.images) == len(images)
