@@ -49,6 +49,15 @@ output = Console()
 # makes the Apache-2.0, CPU-sized Depth Anything 3 the default instead.
 DEFAULT_BACKEND = os.environ.get("THINK3D_BACKEND", "pi3")
 
+BackendOption = Annotated[
+    str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 (CPU-fast) or colmap.")
+]
+PresetOption = Annotated[str, typer.Option(help="da3: small (34 M) or base (135 M).")]
+WeightsOption = Annotated[
+    Path | None, typer.Option(help="Reconstruction weights (else the backend's variable or hub).")
+]
+DeviceOption = Annotated[str, typer.Option(help="Reconstruction device: auto, cpu, cuda, ...")]
+
 SceneArgument = Annotated[Path, typer.Argument(help="A scene .npz (see `think3d demo-scene`).")]
 
 
@@ -183,14 +192,10 @@ def reconstruct_command(
     ] = Path("scene.npz"),
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
     frames: Annotated[int, typer.Option(min=1, max=256, help="Frames to sample from --video.")] = 7,
-    backend: Annotated[
-        str, typer.Option(help="pi3, da3 (Apache-2.0 weights, fast on CPU) or colmap.")
-    ] = DEFAULT_BACKEND,
-    preset: Annotated[str, typer.Option(help="da3: small (34 M) or base (135 M).")] = "small",
-    weights: Annotated[
-        Path | None, typer.Option(help="Pi3 model.safetensors (else THINK3D_PI3_WEIGHTS / hub).")
-    ] = None,
-    device: Annotated[str, typer.Option(help="'auto', 'cpu', 'cuda', 'cuda:1', ...")] = "auto",
+    backend: BackendOption = DEFAULT_BACKEND,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
     dtype: Annotated[
         str, typer.Option(help="pi3/da3 precision: fp32 (default on CPU) or bf16 (~2x faster).")
     ] = "auto",
@@ -260,12 +265,10 @@ def ask(
     protocol: Annotated[
         str | None, typer.Option(help="'native' tool calls or 'text' <tool_call> tags.")
     ] = None,
-    backend: Annotated[
-        str, typer.Option(help="Reconstruction backend: pi3, da3 or colmap.")
-    ] = DEFAULT_BACKEND,
-    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
-    weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
-    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+    backend: BackendOption = DEFAULT_BACKEND,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
     timeout: Annotated[float, typer.Option(help="Seconds per model request.")] = 120.0,
     out: Annotated[Path | None, typer.Option(help="Folder for the trajectory.")] = None,
 ) -> None:
@@ -482,12 +485,10 @@ def evaluate(
     protocol: Annotated[str | None, typer.Option(help="native or text.")] = None,
     limit: Annotated[int | None, typer.Option(min=0, help="Only the first N samples.")] = None,
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
-    backend: Annotated[
-        str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 or colmap.")
-    ] = DEFAULT_BACKEND,
-    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
-    weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
-    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+    backend: BackendOption = DEFAULT_BACKEND,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
     api_key: Annotated[str | None, typer.Option(help="API key.")] = None,
     timeout: Annotated[float, typer.Option(help="Seconds per model request.")] = 120.0,
     price_in: Annotated[
@@ -607,12 +608,10 @@ def cache_build(
     subset: Annotated[str, typer.Option(help="Which subset.")] = "tiny",
     shard: Annotated[str, typer.Option(help="i/n: this process takes every n-th sample.")] = "0/1",
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
-    backend: Annotated[
-        str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 or colmap.")
-    ] = DEFAULT_BACKEND,
-    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
-    weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
-    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+    backend: BackendOption = DEFAULT_BACKEND,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
 ) -> None:
     """Precompute the reconstructions of a benchmark (shardable across processes/GPUs)."""
     from think3d.bench.datasets import load_benchmark
@@ -659,12 +658,10 @@ def rl_build_data(
         bool, typer.Option("--reconstruct/--no-reconstruct", help="Fill the scene cache.")
     ] = True,
     shard: Annotated[str, typer.Option(help="i/n: reconstruct every n-th item only.")] = "0/1",
-    backend: Annotated[
-        str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 or colmap.")
-    ] = DEFAULT_BACKEND,
-    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
-    weights: Annotated[Path | None, typer.Option(help="Pi3 weights file.")] = None,
-    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+    backend: BackendOption = DEFAULT_BACKEND,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
 ) -> None:
     """Sample MindCube training items (no evaluation scene) and precompute their scenes."""
     from think3d.bench.datasets import load_mindcube_table
@@ -785,12 +782,10 @@ def serve(
     ),
     protocol: Annotated[str | None, typer.Option(help="native or text.")] = None,
     views: Annotated[str, typer.Option(help="'ours' or 'paper'.")] = "ours",
-    backend: Annotated[
-        str, typer.Option(help="Reconstruction backend: pi3, da3 or colmap.")
-    ] = DEFAULT_BACKEND,
-    preset: Annotated[str, typer.Option(help="da3: small or base.")] = "small",
-    weights: Annotated[Path | None, typer.Option(help="Reconstruction weights file.")] = None,
-    device: Annotated[str, typer.Option(help="Reconstruction device.")] = "auto",
+    backend: BackendOption = DEFAULT_BACKEND,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
     host: Annotated[str, typer.Option(help="Address to bind.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=1, max=65535, help="Port.")] = 8100,
     out: Annotated[Path, typer.Option(help="Folder for the trajectories.")] = Path("runs/serve"),
