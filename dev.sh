@@ -20,7 +20,7 @@ ensure_env() {
     echo "==> creating the environment in $VENV" >&2
     "$PYTHON" -m venv "$VENV"
     "$VENV/bin/python" -m pip install --quiet --upgrade pip
-    "$VENV/bin/python" -m pip install --quiet -e ".[dev,recon,agent,local,bench,rl,serve]"
+    "$VENV/bin/python" -m pip install --quiet -e ".[dev,recon,agent,local,bench,rl,serve,viewer]"
     # Compile the numba render kernels once (cached on disk): later processes start fast.
     "$VENV/bin/think3d" warmup
     echo "$want" > "$stamp"

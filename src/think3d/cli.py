@@ -835,6 +835,55 @@ def serve(
 
 
 @app.command()
+def view(
+    scene_path: Annotated[
+        Path | None, typer.Argument(help="A scene .npz (or give --trajectory / --run).")
+    ] = None,
+    trajectory: Annotated[
+        Path | None, typer.Option(help="An episode folder (think3d ask/eval) to step through.")
+    ] = None,
+    run: Annotated[
+        Path | None, typer.Option(help="An eval run: every requested viewpoint on one sample.")
+    ] = None,
+    sample: Annotated[
+        str | None, typer.Option(help="--run: the sample id (default: first).")
+    ] = None,
+    host: Annotated[str, typer.Option(help="Address to bind.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535, help="Port.")] = 8080,
+    max_points: Annotated[
+        int, typer.Option(min=1000, help="Points sent to the browser (an even subsample).")
+    ] = 300_000,
+    share: Annotated[bool, typer.Option(help="Also make a public viser share URL.")] = False,
+) -> None:
+    """Open an interactive 3D viewer of a scene, an episode or a run's viewpoints (viser)."""
+    from think3d.viz.viewer import Think3DViewer, open_view_inputs
+
+    started = time.perf_counter()
+    inputs = open_view_inputs(scene_path, trajectory, run, sample)
+    viewer = Think3DViewer(
+        inputs.scene,
+        host=host,
+        port=port,
+        images=inputs.images,
+        views=inputs.views,
+        max_points=max_points,
+        title=inputs.title,
+        heatmap=inputs.heatmap,
+    )
+    output.print(
+        f"think3d viewer on [bold]{viewer.url}[/] ({inputs.scene.num_points:,} points, ready in "
+        f"{time.perf_counter() - started:.1f} s); Ctrl-C to stop"
+    )
+    if share:
+        output.print(f"share URL: {viewer.server.request_share_url()}")
+    try:
+        while True:
+            time.sleep(1.0)
+    finally:
+        viewer.stop()
+
+
+@app.command()
 def warmup() -> None:
     """Compile the render kernels once (numba caches them on disk), so that the first render of
     every later process takes milliseconds instead of seconds."""

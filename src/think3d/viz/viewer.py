@@ -1,0 +1,334 @@
+"""``think3d view``: an interactive viewer of scenes and episodes, on viser.
+
+It only reads Scene, Camera and trajectory objects and calls the renderer: the point cloud (an
+even subsample), every input camera as a frustum (its image on the image plane, its number), world
+axes (OpenCV, camera 1 at the origin), and a panel with the tool's own controls whose image is
+exactly what ``render_view`` returns for them, with the virtual camera drawn as a frustum. With a
+trajectory, each render the model asked for is a numbered frustum carrying its image, and a
+slider steps through them; with an eval run, every requested viewpoint of the run is drawn.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, RenderArgs, ToolSpec, render_tool_view
+from think3d.errors import InvalidInputError, MissingDependencyError
+from think3d.images import load_image
+from think3d.render import RenderOptions, render_points
+from think3d.scene import Camera, Scene
+
+__all__ = ["Think3DViewer", "ViewInputs", "episode_views", "open_view_inputs", "run_views"]
+
+_INPUT_COLOR = (40, 90, 200)
+_ANCHOR_COLOR = (230, 140, 0)
+_VIRTUAL_COLOR = (220, 30, 30)
+_RENDER_COLOR = (30, 160, 60)
+
+
+def _viser() -> Any:
+    try:
+        import viser
+    except ImportError as exc:
+        raise MissingDependencyError(
+            "think3d view needs viser: pip install 'think3d[viewer]'"
+        ) from exc
+    return viser
+
+
+@dataclass(frozen=True)
+class EpisodeView:
+    """One render of an episode: its number, arguments, caption and saved image (if any)."""
+
+    number: int
+    args: RenderArgs
+    caption: str
+    image: np.ndarray | None = None
+
+
+def episode_views(trajectory: str | Path) -> tuple[dict[str, Any], list[EpisodeView]]:
+    """A saved trajectory's document and its renders, in order."""
+    from think3d.agent.episode import load_episode_json
+
+    path = Path(trajectory)
+    folder = path if path.is_dir() else path.parent
+    document = load_episode_json(path)
+    views = []
+    for step in document.get("steps") or []:
+        arguments = step.get("arguments") if isinstance(step, dict) else None
+        if step.get("type") != "observation" or not isinstance(arguments, dict):
+            continue
+        try:
+            args = RenderArgs(**arguments)
+        except TypeError:
+            continue
+        image = None
+        if isinstance(step.get("image"), str) and (folder / step["image"]).is_file():
+            image = load_image(folder / step["image"])
+        views.append(
+            EpisodeView(
+                int(step.get("render_number") or len(views) + 1),
+                args,
+                str(step.get("text", "")),
+                image,
+            )
+        )
+    return document, views
+
+
+def _wxyz(camera: Camera) -> np.ndarray:
+    viser = _viser()
+    return viser.transforms.SO3.from_matrix(camera.R).wxyz
+
+
+@dataclass
+class Think3DViewer:
+    """A running viewer of ``scene``.
+
+    Args:
+        scene: what to show.
+        images: the input images (camera k's image on its frustum); default: the scene seen from
+            each camera, rendered.
+        views: an episode's renders (``episode_views``) or a run's requested viewpoints.
+        max_points: points sent to the browser (an even subsample).
+        tool: the render tool whose controls the panel offers.
+    """
+
+    scene: Scene
+    host: str = "127.0.0.1"
+    port: int = 8080
+    images: Sequence[np.ndarray] | None = None
+    views: Sequence[EpisodeView] = ()
+    max_points: int = 300_000
+    tool: ToolSpec = RENDER_VIEW
+    render_size: int = RENDER_SIZE
+    title: str = "think3d"
+    heatmap: np.ndarray | None = None
+    handles: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        viser = _viser()
+        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self.size = max(float(self.scene.radius) * 0.08, 1e-3)
+        self._add_scene()
+        self._add_panel()
+        if self.views:
+            self._add_views()
+        if self.heatmap is not None:
+            self.server.gui.add_image(self.heatmap, label="azimuth x elevation of the requests")
+        self.update()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.server.get_port()}"
+
+    # -- the 3D scene --------------------------------------------------------------------------
+
+    def _add_scene(self) -> None:
+        scene = self.scene
+        step = max(1, scene.num_points // self.max_points)
+        self.handles["points"] = self.server.scene.add_point_cloud(
+            "/points",
+            scene.points[::step],
+            scene.colors[::step],
+            point_size=self.size * 0.15,
+            point_shape="square",
+        )
+        self.server.scene.add_frame(
+            "/world", axes_length=self.size * 4, axes_radius=self.size * 0.1
+        )
+        for number, camera in enumerate(scene.cameras, start=1):
+            image = self.images[number - 1] if self.images else self._camera_image(camera)
+            self.handles[f"camera {number}"] = self._frustum(
+                f"/cameras/{number}", camera, _INPUT_COLOR, image
+            )
+            self.server.scene.add_label(f"/cameras/{number}/label", str(number), position=camera.t)
+
+    def _camera_image(self, camera: Camera) -> np.ndarray:
+        small = camera.resized(*_thumbnail(camera.width, camera.height))
+        return render_points(
+            self.scene.points, self.scene.colors, small, options=RenderOptions(splat=2)
+        ).image
+
+    def _frustum(
+        self, name: str, camera: Camera, color: tuple[int, int, int], image: np.ndarray | None
+    ) -> Any:
+        fov = 2 * np.arctan2(camera.height / 2, camera.K[1, 1])
+        return self.server.scene.add_camera_frustum(
+            name,
+            fov=float(fov),
+            aspect=camera.width / camera.height,
+            scale=self.size,
+            color=color,
+            image=image,
+            wxyz=_wxyz(camera),
+            position=camera.t,
+        )
+
+    # -- the tool panel ------------------------------------------------------------------------
+
+    def _add_panel(self) -> None:
+        gui = self.server.gui
+        gui.add_markdown(
+            f"**{self.title}** · {self.scene.num_points:,} points, {self.scene.num_cameras} cameras"
+        )
+        self.camera = gui.add_dropdown(
+            "camera", [str(k) for k in range(1, self.scene.num_cameras + 1)], initial_value="1"
+        )
+        self.mode = gui.add_dropdown(
+            "mode", list(self.tool.modes), initial_value=self.tool.modes[0]
+        )
+        self.azimuth = gui.add_slider("azimuth", -180, 180, 5, 0)
+        self.elevation = gui.add_slider("elevation", -90, 90, 5, 0)
+        self.panel = gui.add_image(np.zeros((4, 4, 3), np.uint8), label="render_view")
+        self.call = gui.add_text("tool call", "", multiline=True, disabled=True)
+        copy = gui.add_button("copy tool call")
+        for handle in (self.camera, self.mode, self.azimuth, self.elevation):
+            handle.on_update(lambda _event: self.update())
+
+        @copy.on_click
+        def _(event: Any) -> None:
+            event.client.add_notification("tool call", self.call.value, auto_close_seconds=8)
+
+    def arguments(self) -> RenderArgs:
+        return RenderArgs(
+            camera=int(self.camera.value),
+            mode=self.mode.value,
+            azimuth=float(self.azimuth.value),
+            elevation=float(self.elevation.value),
+        )
+
+    def update(self) -> np.ndarray:
+        """Render the panel's view (as the tool does), move the virtual frustum; the image."""
+        args = self.arguments()
+        result, caption = render_tool_view(self.tool, self.scene, args, 1, self.render_size)
+        self.panel.image = result.image
+        self.call.value = json.dumps({"name": self.tool.name, "arguments": args.to_json()})
+        self.handles["virtual"] = self._frustum("/virtual", result.camera, _VIRTUAL_COLOR, None)
+        for number in range(1, self.scene.num_cameras + 1):
+            self.handles[f"camera {number}"].color = (
+                _ANCHOR_COLOR if number == args.camera else _INPUT_COLOR
+            )
+        self.last_caption = caption
+        return result.image
+
+    # -- episodes and runs ---------------------------------------------------------------------
+
+    def _add_views(self) -> None:
+        for view in self.views:
+            result, _ = render_tool_view(
+                self.tool, self.scene, view.args, view.number, self.render_size
+            )
+            self.handles[f"render {view.number}"] = self._frustum(
+                f"/renders/{view.number}", result.camera, _RENDER_COLOR, view.image
+            )
+            self.server.scene.add_label(
+                f"/renders/{view.number}/label", f"R{view.number}", position=result.camera.t
+            )
+        self.step = self.server.gui.add_slider("render", 1, len(self.views), 1, 1)
+        self.step.on_update(lambda _event: self.show_view(int(self.step.value)))
+
+    def show_view(self, number: int) -> None:
+        """Set the panel to render ``number`` of the episode (highlighted in the scene)."""
+        view = self.views[number - 1]
+        self.camera.value, self.mode.value = str(view.args.camera), view.args.mode
+        self.azimuth.value, self.elevation.value = view.args.azimuth, view.args.elevation
+        for other in self.views:
+            handle = self.handles[f"render {other.number}"]
+            handle.color = _VIRTUAL_COLOR if other.number == number else _RENDER_COLOR
+        self.update()
+
+    def stop(self) -> None:
+        self.server.stop()
+
+
+def _thumbnail(width: int, height: int, long_side: int = 160) -> tuple[int, int]:
+    scale = long_side / max(width, height)
+    return max(1, round(width * scale)), max(1, round(height * scale))
+
+
+def run_views(results: Sequence[dict[str, Any]]) -> list[EpisodeView]:
+    """Every viewpoint a run's results requested (``results.jsonl`` rows), numbered in order."""
+    views = []
+    for row in results:
+        for entry in row.get("views") or []:
+            try:
+                args = RenderArgs(**entry)
+            except TypeError:
+                raise InvalidInputError(
+                    f"{row.get('id')}: a view is not render_view arguments"
+                ) from None
+            views.append(EpisodeView(len(views) + 1, args, str(row.get("id"))))
+    return views
+
+
+@dataclass(frozen=True)
+class ViewInputs:
+    """What ``think3d view`` shows: a scene, its input images, renders or viewpoints."""
+
+    scene: Scene
+    images: list[np.ndarray] | None = None
+    views: list[EpisodeView] = field(default_factory=list)
+    title: str = "think3d"
+    heatmap: np.ndarray | None = None
+
+
+def open_view_inputs(
+    scene_path: Path | None,
+    trajectory: Path | None = None,
+    run: Path | None = None,
+    sample: str | None = None,
+) -> ViewInputs:
+    """Resolve ``think3d view``'s arguments: a scene file; an episode (its scene from the
+    reconstruction cache, or ``scene_path``); or a run (one sample's scene, every viewpoint)."""
+    from think3d._io import inside
+    from think3d.recon.cache import SceneCache
+    from think3d.scene import load_scene
+
+    if run is not None:
+        from think3d.bench.runner import read_results
+
+        rows = [r for r in read_results(run) if r.get("trajectory")]
+        if not rows:
+            raise InvalidInputError(f"{run}: no results with a saved trajectory")
+        chosen = next((r for r in rows if r["id"] == sample), None) if sample else rows[0]
+        if chosen is None:
+            raise InvalidInputError(f"{run}: no sample {sample!r}")
+        episode = open_view_inputs(scene_path, inside(run, chosen["trajectory"]))
+        return ViewInputs(
+            episode.scene,
+            episode.images,
+            run_views(rows),
+            f"{run.name}: all viewpoints on {chosen['id']}",
+        )
+    if trajectory is not None:
+        document, views = episode_views(trajectory)
+        folder = trajectory if trajectory.is_dir() else trajectory.parent
+        if scene_path is not None:
+            scene = load_scene(scene_path)
+        else:
+            key = (document.get("reconstruction") or {}).get("key")
+            scene = SceneCache().get(key) if isinstance(key, str) else None
+            if scene is None:
+                raise InvalidInputError(
+                    f"{trajectory}: its scene is not in the reconstruction cache; pass the scene "
+                    "file (think3d view SCENE.npz --trajectory ...)"
+                )
+        images = []
+        for reference in (document.get("task") or {}).get("images") or []:
+            try:
+                images.append(load_image(inside(folder, reference)))
+            except (InvalidInputError, TypeError):
+                images = []
+                break
+        usable = images if len(images) == scene.num_cameras else None
+        return ViewInputs(scene, usable, views, f"episode {(document.get('task') or {}).get('id')}")
+    if scene_path is None:
+        raise InvalidInputError("give a scene file, --trajectory DIR or --run DIR")
+    return ViewInputs(load_scene(scene_path), title=scene_path.name)
