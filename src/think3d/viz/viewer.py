@@ -132,12 +132,12 @@ class Think3DViewer:
 
     def _add_scene(self) -> None:
         scene = self.scene
-        step = max(1, scene.num_points // self.max_points)
+        step = max(1, -(-scene.num_points // self.max_points))  # ceil: at most max_points
         self.handles["points"] = self.server.scene.add_point_cloud(
             "/points",
             scene.points[::step],
             scene.colors[::step],
-            point_size=self.size * 0.15,
+            point_size=float(scene.point_spacing) * 1.5 * max(1.0, step**0.5),
             point_shape="square",
         )
         self.server.scene.add_frame(
@@ -300,13 +300,15 @@ def open_view_inputs(
         chosen = next((r for r in rows if r["id"] == sample), None) if sample else rows[0]
         if chosen is None:
             raise InvalidInputError(f"{run}: no sample {sample!r}")
+        import tempfile
+
+        from think3d.bench.report import write_heatmap
+
         episode = open_view_inputs(scene_path, inside(run, chosen["trajectory"]))
-        return ViewInputs(
-            episode.scene,
-            episode.images,
-            run_views(rows),
-            f"{run.name}: all viewpoints on {chosen['id']}",
-        )
+        with tempfile.TemporaryDirectory() as scratch:
+            heatmap = load_image(write_heatmap(rows, Path(scratch) / "heatmap.png", run.name))
+        title = f"{run.name}: all viewpoints on {chosen['id']}"
+        return ViewInputs(episode.scene, episode.images, run_views(rows), title, heatmap)
     if trajectory is not None:
         document, views = episode_views(trajectory)
         folder = trajectory if trajectory.is_dir() else trajectory.parent

@@ -1,0 +1,136 @@
+"""`think3d view` on loopback: the scene, the tool panel (exactly render_view), episodes, runs,
+and a screenshot in headless Chromium (WebGL in software)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+pytest.importorskip("viser")
+
+from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs
+from think3d.agent.tool import RENDER_VIEW, RenderArgs, render_tool_view
+from think3d.viz.viewer import Think3DViewer, open_view_inputs
+
+from ..agent.conftest import make_model
+from ..chat_server import ChatServer, reply
+from ..test_cli import think3d
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture
+def viewer(room):
+    opened = Think3DViewer(room, port=free_port(), max_points=5_000)
+    yield opened
+    opened.stop()
+
+
+def test_the_scene_the_cameras_and_the_panel_is_exactly_render_view(viewer, room):
+    assert all(f"camera {k}" in viewer.handles for k in range(1, 5)) and "virtual" in viewer.handles
+    assert room.num_points > 5_000 and len(viewer.handles["points"].points) <= 5_000
+    viewer.camera.value, viewer.mode.value = "3", "ego"
+    viewer.azimuth.value, viewer.elevation.value = 60, -20  # each fires the panel's update
+    expected, _ = render_tool_view(RENDER_VIEW, room, RenderArgs(3, "ego", 60.0, -20.0), 1, 512)
+    assert np.array_equal(viewer.panel.image, expected.image)
+    call = json.loads(viewer.call.value)
+    assert call == {
+        "name": "render_view",
+        "arguments": {"camera": 3, "mode": "ego", "azimuth": 60.0, "elevation": -20.0},
+    }
+    assert np.allclose(viewer.handles["virtual"].position, expected.camera.t, atol=1e-5)
+    assert tuple(viewer.handles["camera 3"].color) != tuple(viewer.handles["camera 1"].color)
+
+
+@pytest.fixture
+def episode_folder(room, room_images, tmp_path) -> Path:
+    script = [
+        reply("", [{"arguments": {"camera": 2, "mode": "global", "azimuth": 45, "elevation": 30}}]),
+        reply("", [{"arguments": {"camera": 1, "mode": "ego", "azimuth": -30, "elevation": 0}}]),
+        reply("<answer>B</answer>"),
+    ]
+    task = Task(
+        question="Where?", images=encode_inputs(room_images), options={"A": "l", "B": "r"}, id="q7"
+    )
+    with ChatServer(script) as server:
+        episode = Think3DAgent(make_model(server)).run(task, SceneSource.fixed(room))
+    folder = tmp_path / "run" / "trajectories" / "q7__run0"
+    episode.save(folder)
+    return folder
+
+
+def test_an_episode_has_one_frustum_per_render_at_its_pose(episode_folder, room, tmp_path):
+    scene_file = room.save(tmp_path / "room.npz")
+    inputs = open_view_inputs(scene_file, episode_folder)
+    assert [v.args for v in inputs.views] == [
+        RenderArgs(2, "global", 45.0, 30.0),
+        RenderArgs(1, "ego", -30.0, 0.0),
+    ]
+    assert inputs.images is not None and len(inputs.images) == 4
+    viewer = Think3DViewer(inputs.scene, port=free_port(), images=inputs.images, views=inputs.views)
+    try:
+        for view in inputs.views:
+            expected, _ = render_tool_view(RENDER_VIEW, room, view.args, view.number, 512)
+            handle = viewer.handles[f"render {view.number}"]
+            assert np.allclose(handle.position, expected.camera.t, atol=1e-5)
+        viewer.show_view(2)
+        expected, _ = render_tool_view(RENDER_VIEW, room, inputs.views[1].args, 1, 512)
+        assert np.array_equal(viewer.panel.image, expected.image)
+        assert viewer.arguments() == inputs.views[1].args
+    finally:
+        viewer.stop()
+
+
+def test_a_run_shows_every_requested_viewpoint_and_the_heatmap(episode_folder, room, tmp_path):
+    run = episode_folder.parents[1]
+    row = {
+        "id": "q7", "run": 0, "benchmark": "mindcube", "category": "among", "correct": True,
+        "status": "answered", "trajectory": "trajectories/q7__run0",
+        "views": [
+            {"camera": 2, "mode": "global", "azimuth": 45.0, "elevation": 30.0},
+            {"camera": 1, "mode": "ego", "azimuth": -30.0, "elevation": 0.0},
+        ],
+    }  # fmt: skip
+    other = {
+        **row,
+        "id": "q8",
+        "views": [{"camera": 3, "mode": "global", "azimuth": 0, "elevation": 90}],
+    }
+    (run / "results.jsonl").write_text(json.dumps(row) + "\n" + json.dumps(other) + "\n")
+    inputs = open_view_inputs(room.save(tmp_path / "room.npz"), run=run)
+    assert [v.caption for v in inputs.views] == ["q7", "q7", "q8"]  # every row's viewpoints
+    assert inputs.heatmap is not None and inputs.heatmap.ndim == 3
+
+
+def test_view_without_anything_to_show_is_a_one_line_error(tmp_path):
+    result = think3d("view", cwd=tmp_path)
+    assert result.returncode == 2 and "scene file" in result.stderr
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (apt install chromium)")
+def test_headless_chromium_shows_the_cloud_and_the_frustums(viewer, tmp_path):
+    shot = tmp_path / "viewer.png"
+    subprocess.run(
+        [
+            CHROMIUM, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader", "--window-size=1280,800", "--virtual-time-budget=15000",
+            f"--screenshot={shot}", viewer.url,
+        ],
+        capture_output=True, timeout=120, check=False,
+    )  # fmt: skip
+    pixels = np.asarray(Image.open(shot).convert("RGB")).astype(np.float64)
+    # Not blank: many colours (the cloud, the panel's render) and real contrast.
+    assert pixels.std() > 20 and len(np.unique(pixels.reshape(-1, 3), axis=0)) > 1_000
