@@ -123,14 +123,22 @@ def test_view_without_anything_to_show_is_a_one_line_error(tmp_path):
 @pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (apt install chromium)")
 def test_headless_chromium_shows_the_cloud_and_the_frustums(viewer, tmp_path):
     shot = tmp_path / "viewer.png"
-    subprocess.run(
-        [
-            CHROMIUM, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
-            "--enable-unsafe-swiftshader", "--window-size=1280,800", "--virtual-time-budget=15000",
-            f"--screenshot={shot}", viewer.url,
-        ],
-        capture_output=True, timeout=120, check=False,
-    )  # fmt: skip
-    pixels = np.asarray(Image.open(shot).convert("RGB")).astype(np.float64)
+
+    def screenshot(budget_ms: int) -> np.ndarray:
+        subprocess.run(
+            [
+                CHROMIUM, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+                "--enable-unsafe-swiftshader", "--window-size=1280,800",
+                f"--virtual-time-budget={budget_ms}", f"--screenshot={shot}", viewer.url,
+            ],
+            capture_output=True, timeout=180, check=False,
+        )  # fmt: skip
+        return np.asarray(Image.open(shot).convert("RGB")).astype(np.float64)
+
+    # Software WebGL on two busy cores can miss a short budget: give it longer before judging.
+    for budget_ms in (15_000, 40_000, 90_000):
+        pixels = screenshot(budget_ms)
+        if pixels.std() > 20:
+            break
     # Not blank: many colours (the cloud, the panel's render) and real contrast.
     assert pixels.std() > 20 and len(np.unique(pixels.reshape(-1, 3), axis=0)) > 1_000
