@@ -1,0 +1,167 @@
+"""What every ``think3d`` command shares: the Typer apps, the consoles, option types and
+the helpers that turn options into think3d objects."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from think3d.errors import Think3DError
+from think3d.threads import default_threads, limit_threads
+
+if TYPE_CHECKING:
+    from think3d.geometry import ViewMode, ViewOptions
+
+app = typer.Typer(
+    name="think3d",
+    help="Think with space: reconstruct scenes, render novel views, reason over them.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(stderr=True)
+output = Console()
+
+# The paper's reconstructor is Pi3 (what every reproduction command uses); THINK3D_BACKEND=da3
+# makes the Apache-2.0, CPU-sized Depth Anything 3 the default instead.
+DEFAULT_BACKEND = os.environ.get("THINK3D_BACKEND", "pi3")
+
+BackendOption = Annotated[
+    str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 (CPU-fast) or colmap.")
+]
+PresetOption = Annotated[str, typer.Option(help="da3: small (34 M) or base (135 M).")]
+WeightsOption = Annotated[
+    Path | None, typer.Option(help="Reconstruction weights (else the backend's variable or hub).")
+]
+DeviceOption = Annotated[str, typer.Option(help="Reconstruction device: auto, cpu, cuda, ...")]
+
+SceneArgument = Annotated[Path, typer.Argument(help="A scene .npz (see `think3d demo-scene`).")]
+
+
+@app.callback()
+def _configure(
+    threads: Annotated[
+        int | None,
+        typer.Option(help="CPU threads for BLAS and numba (default: THINK3D_THREADS or 1)."),
+    ] = None,
+) -> None:
+    limit_threads(threads if threads is not None else default_threads())
+
+
+cache_app = typer.Typer(help="The reconstruction cache.", no_args_is_help=True)
+app.add_typer(cache_app, name="cache")
+rl_app = typer.Typer(help="Think3D-RL: data and training curves.", no_args_is_help=True)
+app.add_typer(rl_app, name="rl")
+
+
+def _shard(shard: str) -> tuple[int, int]:
+    """``"i/n"`` → ``(i, n)``: this process takes every n-th item, starting at i."""
+    index, _, count = shard.partition("/")
+    if not (index.isdigit() and count.isdigit() and int(index) < int(count)):
+        raise Think3DError(f"--shard {shard!r}: use i/n with 0 <= i < n, e.g. 0/4")
+    return int(index), int(count)
+
+
+def _check_inputs(images: list[Path] | None, video: Path | None) -> None:
+    if bool(images) == (video is not None):
+        raise Think3DError("pass either IMAGES... or --video FILE (with --frames N)")
+
+
+def _load_inputs(images: list[Path] | None, video: Path | None, frames: int) -> list:
+    """The input images as RGB arrays: the given files, or frames sampled from the video."""
+    from think3d.recon.preprocess import load_images, sample_video_frames
+
+    return sample_video_frames(video, frames) if video else load_images(images or [])
+
+
+def _reconstructor(
+    backend: str, weights: Path | None, device: str, preset: str = "small", dtype: str = "auto"
+):
+    """A reconstruction backend from the command-line options."""
+    from think3d.recon import create_backend
+    from think3d.threads import current_threads
+
+    options: dict[str, object] = {"threads": current_threads()}
+    if backend in ("pi3", "da3"):
+        options |= {"weights": weights, "device": device}
+        if dtype != "auto":
+            import torch
+
+            precisions = {"fp32": torch.float32, "bf16": torch.bfloat16}
+            if dtype not in precisions:
+                raise Think3DError(f"--dtype: {dtype!r}; use fp32 or bf16")
+            options["dtype"] = precisions[dtype]
+    if backend == "da3":
+        options["preset"] = preset
+    return create_backend(backend, **options)
+
+
+def _view_options(views: str, zoom: float, back_off: bool, fov: float) -> ViewOptions:
+    """``--views paper`` is the paper's Eq. 3/4 exactly; ``ours`` takes the fine options."""
+    from think3d.geometry import ViewOptions
+
+    if views == "paper":
+        if fov != 110.0:
+            raise Think3DError("--views paper keeps the anchor's intrinsics; drop --fov")
+        return ViewOptions.paper(zoom=zoom)  # no back-off, whatever --back-off says
+    if views != "ours":
+        raise Think3DError(f"--views: {views!r}; use 'ours' or 'paper'")
+    return ViewOptions(zoom=zoom, back_off=back_off, ego_fov_deg=fov)
+
+
+def _tool(ablation: str | None, views: str):
+    """The render tool of ``--ablation`` (a Table 3 row) and ``--views`` (both validated by
+    ``ToolSpec``: an unknown name is a one-line error)."""
+    from think3d.agent.tool import RENDER_VIEW
+
+    return RENDER_VIEW.ablated(ablation).with_views(views)
+
+
+def _check_finite(*, positive: bool = False, **values: float) -> None:
+    """Numbers from the command line that typer reads as floats but nothing can use (``nan``,
+    ``inf``, negative prices; with ``positive``, also 0, as for a timeout)."""
+    for name, value in values.items():
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
+            flag = "--" + name.replace("_", "-")
+            bound = "> 0" if positive else "≥ 0"
+            raise Think3DError(f"{flag}: must be a finite number {bound}, got {value}")
+
+
+def _view_mode(mode: str) -> ViewMode:
+    if mode == "global":
+        return "global"
+    if mode == "ego":
+        return "ego"
+    raise Think3DError(f"--mode: {mode!r} is not a view mode; use 'global' or 'ego'")
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+    )
+
+
+def _error(message: str) -> None:
+    """One line on stderr: newlines in a message (from a file, a server) are flattened."""
+    flat = " ".join(message.split())
+    console.print(f"[bold red]error:[/] {flat}", highlight=False, soft_wrap=True, markup=True)

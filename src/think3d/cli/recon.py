@@ -1,0 +1,106 @@
+"""``think3d`` commands. Reconstruction: reconstruct and the cache."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from think3d.cli._app import (
+    DEFAULT_BACKEND,
+    BackendOption,
+    DeviceOption,
+    PresetOption,
+    WeightsOption,
+    _check_inputs,
+    _load_inputs,
+    _progress,
+    _reconstructor,
+    _shard,
+    app,
+    cache_app,
+    console,
+    output,
+)
+
+
+@app.command("reconstruct")
+def reconstruct_command(
+    images: Annotated[
+        list[Path] | None, typer.Argument(help="Input images, in camera order (camera 1 first).")
+    ] = None,
+    output_path: Annotated[
+        Path, typer.Option("--output", "-o", help="Scene .npz to write.")
+    ] = Path("scene.npz"),
+    video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
+    frames: Annotated[int, typer.Option(min=1, max=256, help="Frames to sample from --video.")] = 7,
+    backend: BackendOption = DEFAULT_BACKEND,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
+    dtype: Annotated[
+        str, typer.Option(help="pi3/da3 precision: fp32 (default on CPU) or bf16 (~2x faster).")
+    ] = "auto",
+    conf_threshold: Annotated[float, typer.Option(help="Keep sigmoid(conf) above this.")] = 0.1,
+    max_points: Annotated[int, typer.Option(help="Cap on the points kept.")] = 1_000_000,
+    cache: Annotated[bool, typer.Option(help="Read and fill the reconstruction cache.")] = True,
+    cache_dir: Annotated[
+        Path | None, typer.Option(help="Cache folder (default THINK3D_CACHE_DIR or ~/.cache).")
+    ] = None,
+) -> None:
+    """Reconstruct images (or video frames) into a scene: points, colors, one camera each."""
+    from think3d.recon import ReconstructionSettings, SceneCache, reconstruct
+
+    _check_inputs(images, video)
+    settings = ReconstructionSettings(conf_threshold=conf_threshold, max_points=max_points)
+    with console.status("loading images") as status:
+        inputs = _load_inputs(images, video, frames)
+        status.update("preparing the backend")
+        reconstructor = _reconstructor(backend, weights, device, preset, dtype)
+        result = reconstruct(
+            inputs,
+            reconstructor,
+            settings=settings,
+            cache=SceneCache(cache_dir) if cache else None,
+            progress=lambda stage: status.update(f"{backend}: {stage}"),
+        )
+    result.scene.save(output_path)
+    table = Table(
+        title=f"{output_path}: {result.scene.num_points:,} points, "
+        f"{result.scene.num_cameras} cameras ({backend}, cache "
+        f"{'hit' if result.cache_hit else 'miss'})"
+    )
+    table.add_column("stage")
+    table.add_column("seconds", justify="right")
+    for stage, seconds in result.seconds.items():
+        table.add_row(stage, f"{seconds:.3f}")
+    output.print(table)
+
+
+@cache_app.command("build")
+def cache_build(
+    benchmark: Annotated[str, typer.Option(help="mindcube, blink or vsibench.")],
+    subset: Annotated[str, typer.Option(help="Which subset.")] = "tiny",
+    shard: Annotated[str, typer.Option(help="i/n: this process takes every n-th sample.")] = "0/1",
+    data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
+    backend: BackendOption = DEFAULT_BACKEND,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
+) -> None:
+    """Precompute the reconstructions of a benchmark (shardable across processes/GPUs)."""
+    from think3d.bench.datasets import load_benchmark
+    from think3d.recon import reconstruct
+
+    index, count = _shard(shard)
+    samples = load_benchmark(benchmark, subset, data_dir)[index::count]
+    reconstructor = _reconstructor(backend, weights, device, preset)
+    hits = 0
+    with _progress() as progress:
+        task = progress.add_task(f"reconstructing {benchmark} shard {shard}", total=len(samples))
+        for sample in samples:
+            hits += reconstruct(sample.load_images(), reconstructor).cache_hit
+            progress.advance(task)
+    output.print(f"{len(samples)} scenes cached ({hits} were already there)")
