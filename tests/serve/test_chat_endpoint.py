@@ -217,3 +217,19 @@ def test_property_any_request_body_is_a_task_or_a_bad_request(body):
         assert str(exc) and "\n" not in str(exc)
     else:
         assert task.question.strip() and len(task.images) == len(images)
+
+
+def test_an_image_url_that_cannot_be_fetched_is_a_bad_request():
+    body = {
+        "messages": [
+            {
+                "role": "user",
+                "content": [
+                    {"type": "text", "text": "Where?"},
+                    {"type": "image_url", "image_url": {"url": "http://127.0.0.1:9/a.png"}},
+                ],
+            }
+        ]
+    }
+    with pytest.raises(InvalidInputError, match="could not fetch an image URL"):
+        task_from_request(body, fetch_urls=True)

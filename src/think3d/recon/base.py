@@ -19,6 +19,7 @@ from think3d.errors import InvalidInputError
 from think3d.scene import Scene
 
 __all__ = [
+    "STAGES",
     "Progress",
     "ReconstructionSettings",
     "Reconstructor",
@@ -27,8 +28,11 @@ __all__ = [
     "register_backend",
 ]
 
+STAGES = ("load", "preprocess", "forward", "filter")
+"""The stages a backend reports, in order (a backend may skip some)."""
+
 Progress = Callable[[str], None]
-"""Called with the name of each stage as it starts: "load", "preprocess", "forward", "filter"."""
+"""Called with the name of each stage (one of :data:`STAGES`) as it starts."""
 
 
 @dataclass(frozen=True)

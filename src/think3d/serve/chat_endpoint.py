@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import base64
 import binascii
-import os
 import time
+import urllib.request
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,11 +78,14 @@ def _image_bytes(url: str, fetch_urls: bool) -> bytes:
                 "image URLs are not fetched by this server (start it with --fetch-urls); send "
                 "data URLs instead"
             )
-        import httpx2 as httpx
-
-        response = httpx.get(url, timeout=30.0, follow_redirects=True)
-        response.raise_for_status()
-        return response.content
+        try:  # the standard library: no HTTP client of our own to depend on
+            with urllib.request.urlopen(url, timeout=30.0) as response:
+                data = response.read(_MAX_BODY_BYTES + 1)
+        except (OSError, ValueError) as exc:  # HTTP errors, DNS, timeouts, bad URLs
+            raise InvalidInputError(f"could not fetch an image URL ({exc})") from None
+        if len(data) > _MAX_BODY_BYTES:
+            raise InvalidInputError(f"an image URL gave over {_MAX_BODY_BYTES // 2**20} MB")
+        return data
     raise InvalidInputError("image_url.url must be a data: or http(s): URL")
 
 
@@ -215,7 +218,3 @@ def build_app(agent: Think3DAgent, reconstructor: Any, settings: ServeSettings) 
 def served_name(model_spec: str) -> str:
     """``think3d/<backend model>``: what ``/v1/models`` lists."""
     return f"think3d/{model_spec.partition(':')[2].partition('@')[0] or model_spec}"
-
-
-def default_out() -> Path:
-    return Path(os.environ.get("THINK3D_SERVE_OUT", "runs/serve"))

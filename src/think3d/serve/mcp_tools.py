@@ -30,6 +30,7 @@ from think3d.agent.tool import (
 )
 from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
 from think3d.images import encode_image
+from think3d.recon.base import STAGES
 from think3d.scene import Scene, load_scene
 
 try:
@@ -41,8 +42,6 @@ except ImportError as exc:  # the CLI imports this module only for `think3d mcp`
     ) from exc
 
 __all__ = ["SceneStore", "build_mcp_server"]
-
-_STAGES = ("load images", "load", "preprocess", "forward", "filter")
 
 
 @dataclass
@@ -149,12 +148,9 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         except Think3DError as exc:
             raise fail(exc) from None
 
-        stages: list[str] = []
-
         def progress(stage: str) -> None:  # called from the worker thread
-            stages.append(stage)
-            done = _STAGES.index(stage) + 1 if stage in _STAGES else len(stages)
-            anyio.from_thread.run(ctx.report_progress, done, len(_STAGES), stage)
+            done = STAGES.index(stage) + 1 if stage in STAGES else 0
+            anyio.from_thread.run(ctx.report_progress, done, len(STAGES), stage)
 
         try:
             result = await anyio.to_thread.run_sync(
