@@ -14,11 +14,12 @@ from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 __all__ = ["REDACTED", "RedactingFilter", "redact_text", "redact_url"]
 
 REDACTED = "***"
-_SECRET_PARAMETERS = re.compile(r"key|token|secret|password|passwd|auth|sig", re.IGNORECASE)
+_SECRET_WORDS = r"key|token|secret|password|passwd|auth|sig"
+"""Query parameters whose names contain one of these hold credentials."""
+_SECRET_PARAMETERS = re.compile(_SECRET_WORDS, re.IGNORECASE)
 _USERINFO = re.compile(r"(?P<scheme>[A-Za-z][A-Za-z0-9+.\-]*://)[^\s/@]+@")
 _QUERY_SECRET = re.compile(
-    r"(?P<name>[?&][^=&\s]*(?:key|token|secret|password|passwd|auth|sig)[^=&\s]*=)[^&\s#]*",
-    re.IGNORECASE,
+    rf"(?P<name>[?&][^=&\s]*(?:{_SECRET_WORDS})[^=&\s]*=)[^&\s#]*", re.IGNORECASE
 )
 
 
@@ -26,6 +27,8 @@ def redact_url(url: str) -> str:
     """``url`` without credentials: user info and secret-looking query values become ``***``."""
     try:
         parts = urlsplit(url)
+        if not parts.netloc:  # not a URL with a host: the text patterns are all there is
+            return redact_text(url)
         host = parts.hostname or ""
         netloc = f"{REDACTED}@" if parts.username or parts.password else ""
         netloc += f"[{host}]" if ":" in host else host
@@ -38,8 +41,6 @@ def redact_url(url: str) -> str:
             ],
             safe="*",
         )
-        if not parts.netloc:
-            return redact_text(url)
         return urlunsplit((parts.scheme, netloc, parts.path, query, parts.fragment))
     except ValueError:  # e.g. a port that is not a number: fall back to the patterns
         return redact_text(url)
@@ -54,12 +55,16 @@ class RedactingFilter(logging.Filter):
     """Redacts URLs in the records of HTTP client loggers (httpx logs each request's URL)."""
 
     def filter(self, record: logging.LogRecord) -> bool:
-        if record.args:
-            args = record.args if isinstance(record.args, tuple) else (record.args,)
-            record.args = tuple(redact_text(str(a)) if _looks_like_url(a) else a for a in args)
+        # Positional arguments only: a mapping (``%(name)s`` formatting) is left as it is.
+        if isinstance(record.args, tuple):
+            record.args = tuple(_redacted(a) for a in record.args)
         record.msg = redact_text(str(record.msg))
         return True
 
 
-def _looks_like_url(value: object) -> bool:
-    return "://" in str(value) if not isinstance(value, int | float) else False
+def _redacted(value: object) -> object:
+    """A log argument with its URLs redacted (as text); numbers and URL-free values as they are."""
+    if isinstance(value, int | float):
+        return value
+    text = str(value)
+    return redact_text(text) if "://" in text else value
