@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import jsonschema
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -182,3 +183,15 @@ def test_property_any_arguments_are_render_args_or_a_bounded_tool_error(argument
             assert -180 <= checked.azimuth <= 180 and -90 <= checked.elevation <= 90
         else:
             assert isinstance(checked, ToolError) and len(checked.message) < 400
+
+
+@pytest.mark.parametrize("ablation", [None, "table3-row1"])
+@pytest.mark.parametrize("arguments", [(2, "global", 45.0, 30.0), (1, "ego", -60.0, 10.0)])
+def test_the_view_camera_is_the_one_the_render_uses(room, ablation, arguments):
+    from think3d.agent.tool import render_tool_view, tool_view_camera
+
+    spec = RENDER_VIEW.ablated(ablation)
+    args = RenderArgs(*arguments)
+    result, _ = render_tool_view(spec, room, args, 1, 96)
+    camera = tool_view_camera(spec, room, args, 96)
+    assert np.allclose(camera.c2w, result.camera.c2w) and np.allclose(camera.K, result.camera.K)

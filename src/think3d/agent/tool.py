@@ -14,10 +14,17 @@ from typing import Any, Literal
 
 from think3d._json import parse_json
 from think3d.errors import InvalidInputError
-from think3d.geometry import AZIMUTH_RANGE, ELEVATION_RANGE, ViewMode, ViewOptions, scene_anchor
+from think3d.geometry import (
+    AZIMUTH_RANGE,
+    ELEVATION_RANGE,
+    ViewMode,
+    ViewOptions,
+    make_view_from,
+    scene_anchor,
+)
 from think3d.limits import MAX_ARGUMENT_CHARS, echo
 from think3d.render import RenderOptions, RenderResult, render_view_from
-from think3d.scene import Scene
+from think3d.scene import Camera, Scene
 
 __all__ = [
     "ABLATIONS",
@@ -416,11 +423,9 @@ def render_tool_view(
 ) -> tuple[RenderResult, str]:
     """Execute a validated call: the render and its caption (the agent loop and RL alike)."""
     text = caption(number, args)
-    if spec.anchor == "scene":  # Table 3 row 1: no camera anchor
-        anchor, highlight = scene_anchor(scene), None
+    anchor, highlight = _anchor(spec, scene, args)
+    if highlight is None:
         text = text.replace(f"camera {args.camera}", "default viewpoint")
-    else:
-        anchor, highlight = scene.camera(args.camera), args.camera
     result = render_view_from(
         scene,
         anchor,
@@ -433,3 +438,22 @@ def render_tool_view(
         anchor_number=highlight,
     )
     return result, text
+
+
+def tool_view_camera(
+    spec: ToolSpec, scene: Scene, args: RenderArgs, size: int = RENDER_SIZE
+) -> Camera:
+    """The virtual camera a validated call renders from, without rendering it (viewers that
+    draw many requested viewpoints)."""
+    anchor, _ = _anchor(spec, scene, args)
+    return make_view_from(
+        scene, anchor, args.mode, args.azimuth, args.elevation, size, options=spec.view_options
+    ).camera
+
+
+def _anchor(spec: ToolSpec, scene: Scene, args: RenderArgs) -> tuple[Camera, int | None]:
+    """The anchor camera of a call and the number to highlight (none for Table 3 row 1, which
+    anchors at the scene's own frame)."""
+    if spec.anchor == "scene":
+        return scene_anchor(scene), None
+    return scene.camera(args.camera), args.camera

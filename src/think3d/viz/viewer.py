@@ -18,7 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, RenderArgs, ToolSpec, render_tool_view
+from think3d.agent.tool import (
+    RENDER_SIZE,
+    RENDER_VIEW,
+    RenderArgs,
+    ToolSpec,
+    render_tool_view,
+    tool_view_camera,
+)
 from think3d.errors import InvalidInputError, MissingDependencyError
 from think3d.images import load_image
 from think3d.render import RenderOptions, render_points
@@ -221,15 +228,13 @@ class Think3DViewer:
     # -- episodes and runs ---------------------------------------------------------------------
 
     def _add_views(self) -> None:
-        for view in self.views:
-            result, _ = render_tool_view(
-                self.tool, self.scene, view.args, view.number, self.render_size
-            )
+        for view in self.views:  # a run can hold thousands: cameras only, no renders
+            camera = tool_view_camera(self.tool, self.scene, view.args, self.render_size)
             self.handles[f"render {view.number}"] = self._frustum(
-                f"/renders/{view.number}", result.camera, _RENDER_COLOR, view.image
+                f"/renders/{view.number}", camera, _RENDER_COLOR, view.image
             )
             self.server.scene.add_label(
-                f"/renders/{view.number}/label", f"R{view.number}", position=result.camera.t
+                f"/renders/{view.number}/label", f"R{view.number}", position=camera.t
             )
         self.step = self.server.gui.add_slider("render", 1, len(self.views), 1, 1)
         self.step.on_update(lambda _event: self.show_view(int(self.step.value)))
