@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tests.chat_server import ChatServer, reply  # noqa: E402
 
-from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs  # noqa: E402
+from think3d.agent import SceneSource, Task, Think3DAgent  # noqa: E402
 from think3d.agent.protocols import build_messages  # noqa: E402
 from think3d.models.openai_chat import OpenAIChatModel  # noqa: E402
 from think3d.render import RenderOptions, render_points  # noqa: E402
@@ -41,10 +41,8 @@ def main(episodes: int = 5) -> None:
         ).image
         for camera in room.cameras
     ]
-    task = Task(
-        "Where is the red cube relative to camera 1?",
-        encode_inputs(images),
-        {"A": "left", "B": "right"},
+    task = Task.from_images(
+        images, "Where is the red cube relative to camera 1?", {"A": "left", "B": "right"}
     )
     calls = [
         {"arguments": {"camera": k, "mode": mode, "azimuth": 30 * k, "elevation": 20}}

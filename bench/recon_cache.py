@@ -18,8 +18,8 @@ import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from _timing import median_ms  # noqa: E402
+from think3d.images import load_images  # noqa: E402
 from think3d.recon import ReconstructionSettings, SceneCache, cache_key, reconstruct  # noqa: E402
-from think3d.recon.preprocess import load_images  # noqa: E402
 from think3d.synthetic import demo_room  # noqa: E402
 
 

@@ -1,10 +1,13 @@
-"""Image input and output: RGB on entry (never BGR), fast encodings for models, atomic saves."""
+"""Image input and output: RGB on entry (never BGR), video frames, fast encodings for models,
+atomic saves. Every image think3d takes from outside (files, arrays, requests, videos) enters
+through this module, so the pixel and frame limits of :mod:`think3d.limits` hold everywhere."""
 
 from __future__ import annotations
 
 import io
 import os
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -13,15 +16,26 @@ from PIL import Image, UnidentifiedImageError
 
 from think3d._checks import check_array
 from think3d._io import atomic_write_bytes
-from think3d.errors import InvalidInputError
-from think3d.limits import MAX_IMAGE_PIXELS
+from think3d.errors import InvalidInputError, MissingDependencyError
+from think3d.limits import MAX_IMAGE_PIXELS, MAX_VIDEO_FRAMES
 
-__all__ = ["ImageFormat", "decode_image", "encode_image", "load_image", "save_image"]
+__all__ = [
+    "ImageFormat",
+    "ImageInput",
+    "decode_image",
+    "encode_image",
+    "load_image",
+    "load_images",
+    "sample_video_frames",
+    "save_image",
+]
 
 ImageFormat = Literal["jpeg", "png"]
+ImageInput = str | os.PathLike[str] | Image.Image | np.ndarray
+"""What the loaders accept as one image: a file path, a PIL image or an RGB array."""
 
 
-def load_image(source: str | os.PathLike[str] | Image.Image | np.ndarray) -> np.ndarray:
+def load_image(source: ImageInput) -> np.ndarray:
     """Read an image as ``(H, W, 3)`` uint8 RGB.
 
     Args:
@@ -49,6 +63,58 @@ def load_image(source: str | os.PathLike[str] | Image.Image | np.ndarray) -> np.
     if not path.is_file():
         raise InvalidInputError(f"{path}: no such image file")
     return _decode(path, str(path))
+
+
+def load_images(images: Sequence[ImageInput]) -> list[np.ndarray]:
+    """Load every input as ``(H, W, 3)`` uint8 RGB (paths, PIL images or arrays; never BGR)."""
+    # A lone path is a str, itself a sequence: without this check it would be read as one
+    # image per character.
+    if isinstance(images, str | os.PathLike | np.ndarray | Image.Image):
+        raise InvalidInputError("images: expected a sequence of images, got a single image")
+    loaded = [load_image(image) for image in images]
+    if not loaded:
+        raise InvalidInputError("images: at least one image is needed")
+    return loaded
+
+
+def sample_video_frames(path: str | os.PathLike[str], count: int = 7) -> list[np.ndarray]:
+    """``count`` frames spread uniformly over a video, including its first and last frame.
+
+    Frame indices are ``round(linspace(0, total - 1, count))``; a video with fewer frames gives
+    each frame once. Frames are decoded as RGB. ``count`` is at most
+    :data:`~think3d.limits.MAX_VIDEO_FRAMES`.
+    """
+    if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= MAX_VIDEO_FRAMES:
+        raise InvalidInputError(f"frames: must be 1 to {MAX_VIDEO_FRAMES}, got {count!r}")
+    try:
+        import av
+    except ImportError as exc:
+        raise MissingDependencyError(
+            "reading videos needs PyAV: pip install 'think3d[recon]'"
+        ) from exc
+    path = Path(path)
+    if not path.is_file():
+        raise InvalidInputError(f"{path}: no such video file")
+    try:
+        # Two passes: counting packets is cheap (no decoding) and gives the frame indices
+        # before a single frame is decoded; the second pass decodes up to the last one needed.
+        with av.open(str(path)) as container:
+            total = sum(1 for packet in container.demux(video=0) if packet.size)
+        if total == 0:
+            raise InvalidInputError(f"{path}: the video has no frames")
+        wanted = sorted(set(np.round(np.linspace(0, total - 1, count)).astype(int).tolist()))
+        frames: list[np.ndarray] = []
+        with av.open(str(path)) as container:
+            for index, frame in enumerate(container.decode(video=0)):
+                if index == wanted[len(frames)]:
+                    frames.append(frame.to_ndarray(format="rgb24"))
+                    if len(frames) == len(wanted):
+                        break
+    except av.error.FFmpegError as exc:
+        raise InvalidInputError(f"{path}: not a readable video ({exc})") from exc
+    if len(frames) < len(wanted):  # fewer decodable frames than packets
+        raise InvalidInputError(f"{path}: decoded {len(frames)} of {len(wanted)} frames")
+    return frames
 
 
 def decode_image(data: bytes, name: str = "image") -> np.ndarray:

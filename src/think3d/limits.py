@@ -14,9 +14,12 @@ __all__ = [
     "MAX_IMAGE_PIXELS",
     "MAX_RENDER_SIDE",
     "MAX_REPLY_CHARS",
+    "MAX_REQUEST_BYTES",
+    "MAX_REQUEST_IMAGES",
     "MAX_SCENE_BYTES",
     "MAX_SCENE_POINTS",
     "MAX_TOOL_CALLS",
+    "MAX_VIDEO_FRAMES",
     "bounded",
     "echo",
 ]
@@ -24,6 +27,16 @@ __all__ = [
 MAX_IMAGE_PIXELS = 50_000_000
 """Pixels of one input image (width × height), checked from its header before decoding
 (below Pillow's own 89M-pixel warning, so the limit is ours and stated)."""
+
+MAX_VIDEO_FRAMES = 256
+"""Frames sampled from one video (VSI-Bench uses 7; 256 at 518 px is already ~10 GB of Pi3
+activations)."""
+
+MAX_REQUEST_BYTES = 64 * 1024**2
+"""Bytes of one ``think3d serve`` request body, and of one image fetched from a URL."""
+
+MAX_REQUEST_IMAGES = 64
+"""Images in one ``think3d serve`` request."""
 
 MAX_SCENE_POINTS = 10_000_000
 """Points in one scene file (Pi3 on 32 frames at 518 px gives about 6M before filtering)."""

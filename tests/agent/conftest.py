@@ -6,7 +6,7 @@ import numpy as np
 import openai
 import pytest
 
-from think3d.agent import SceneSource, Task, encode_inputs
+from think3d.agent import SceneSource, Task
 from think3d.models.openai_chat import OpenAIChatModel
 from think3d.models.retry import RetryPolicy
 from think3d.synthetic import demo_room
@@ -32,9 +32,9 @@ def room_images(room) -> list[np.ndarray]:
 
 @pytest.fixture
 def task(room_images) -> Task:
-    return Task(
+    return Task.from_images(
+        room_images,
         question="Where is the red cube relative to camera 1?",
-        images=encode_inputs(room_images),
         options={"A": "left", "B": "right", "C": "behind", "D": "above"},
         id="q1",
     )

@@ -7,13 +7,8 @@ import pytest
 from PIL import Image
 
 from think3d.errors import InvalidInputError
-from think3d.recon.preprocess import (
-    PIXEL_LIMIT,
-    load_images,
-    pi3_resize,
-    pi3_target_size,
-    sample_video_frames,
-)
+from think3d.images import load_images, sample_video_frames
+from think3d.recon.preprocess import PIXEL_LIMIT, pi3_resize, pi3_target_size
 
 
 @pytest.mark.parametrize(

@@ -194,7 +194,7 @@ def test_build_data_command(tmp_path: Path):
 
 def test_rl_prompts_are_the_evaluations_first_messages(tmp_path: Path):
     """A trained policy is evaluated on exactly the inputs it learned on."""
-    from think3d.agent import Task, encode_inputs
+    from think3d.agent import Task
     from think3d.agent.episode import Episode
     from think3d.agent.loop import Think3DAgent
     from think3d.agent.protocols import build_messages
@@ -219,9 +219,9 @@ def test_rl_prompts_are_the_evaluations_first_messages(tmp_path: Path):
             return {}
 
     agent = Think3DAgent(_NoModel(), protocol="native", max_renders=config.max_renders)  # type: ignore[arg-type]
-    task = Task(
+    task = Task.from_images(
+        sample.load_images(),
         question=sample.question,
-        images=encode_inputs(sample.load_images()),
         options=sample.options,
         id=sample.id,
         options_in_question=sample.options_in_question,

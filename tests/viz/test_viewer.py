@@ -15,7 +15,7 @@ from PIL import Image
 
 pytest.importorskip("viser")
 
-from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs
+from think3d.agent import SceneSource, Task, Think3DAgent
 from think3d.agent.tool import RENDER_VIEW, RenderArgs, render_tool_view
 from think3d.viz.viewer import Think3DViewer, open_view_inputs
 
@@ -62,9 +62,7 @@ def episode_folder(room, room_images, tmp_path) -> Path:
         reply("", [{"arguments": {"camera": 1, "mode": "ego", "azimuth": -30, "elevation": 0}}]),
         reply("<answer>B</answer>"),
     ]
-    task = Task(
-        question="Where?", images=encode_inputs(room_images), options={"A": "l", "B": "r"}, id="q7"
-    )
+    task = Task.from_images(room_images, "Where?", {"A": "l", "B": "r"}, id="q7")
     with ChatServer(script) as server:
         episode = Think3DAgent(make_model(server)).run(task, SceneSource.fixed(room))
     folder = tmp_path / "run" / "trajectories" / "q7__run0"

@@ -1,7 +1,7 @@
 """The Think3D agent: the render_view tool, the loop, prompts, protocols and trajectories."""
 
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, UserStep
-from think3d.agent.loop import POLICIES, Policy, Think3DAgent, encode_inputs
+from think3d.agent.loop import POLICIES, Policy, Think3DAgent
 from think3d.agent.scene_source import SceneSource
 from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
 
@@ -19,6 +19,5 @@ __all__ = [
     "ToolError",
     "UserStep",
     "caption",
-    "encode_inputs",
     "validate_arguments",
 ]

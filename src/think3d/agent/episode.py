@@ -6,28 +6,38 @@ from __future__ import annotations
 import json
 import os
 import uuid
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
+
+import numpy as np
+from PIL import Image
 
 from think3d._io import atomic_write_bytes
 from think3d._json import read_json
 from think3d.agent.tool import RenderArgs
 from think3d.answers import ParsedChoice
 from think3d.errors import InvalidInputError
+from think3d.images import ImageInput, encode_image, load_images
 from think3d.models.base import ImagePart, ModelReply, ToolCall, Usage
 
 __all__ = [
+    "TASK_IMAGE_SIDE",
     "Episode",
     "EpisodeStatus",
     "ModelStep",
     "ObservationStep",
     "Task",
+    "encode_task_images",
     "load_episode_json",
 ]
 
 EpisodeStatus = Literal["answered", "unparsed", "model_error", "turn_limit", "running"]
+
+TASK_IMAGE_SIDE = 1024
+"""Long side of the input images a model is sent (larger ones are downscaled): requests stay
+small, and reconstruction still uses the full-resolution originals."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,15 +65,51 @@ class Task:
         if not isinstance(self.images, tuple) or not all(
             isinstance(i, ImagePart) for i in self.images
         ):
-            raise InvalidInputError("task: images must be a tuple of ImagePart (encode_inputs)")
+            raise InvalidInputError(
+                "task: images must be a tuple of ImagePart (use Task.from_images)"
+            )
         if not isinstance(self.options, Mapping) or not all(
             isinstance(k, str) and isinstance(v, str) for k, v in self.options.items()
         ):
             raise InvalidInputError("task: options must map letters to option texts")
 
+    @classmethod
+    def from_images(
+        cls,
+        images: Sequence[ImageInput],
+        question: str,
+        options: Mapping[str, str] | None = None,
+        *,
+        id: str | None = None,
+        options_in_question: bool = False,
+    ) -> Task:
+        """A task over input images (paths, PIL images or RGB arrays), each sent to the model
+        as a JPEG at most :data:`TASK_IMAGE_SIDE` pixels on its long side."""
+        named = {} if id is None else {"id": id}
+        return cls(
+            question=question,
+            images=encode_task_images(images),
+            options=dict(options or {}),
+            options_in_question=options_in_question,
+            **named,
+        )
+
     @property
     def letters(self) -> list[str]:
         return list(self.options) or ["A", "B", "C", "D", "E", "F"]
+
+
+def encode_task_images(images: Sequence[ImageInput]) -> tuple[ImagePart, ...]:
+    """Input images as the JPEG parts of a :class:`Task` (RGB, downscaled with LANCZOS to at
+    most :data:`TASK_IMAGE_SIDE` on the long side; quality 92, so that small text stays legible)."""
+    parts = []
+    for image in load_images(images):
+        if max(image.shape[:2]) > TASK_IMAGE_SIDE:
+            pil = Image.fromarray(image)
+            pil.thumbnail((TASK_IMAGE_SIDE, TASK_IMAGE_SIDE), Image.Resampling.LANCZOS)
+            image = np.asarray(pil)
+        parts.append(ImagePart(encode_image(image, "jpeg", quality=92)))
+    return tuple(parts)
 
 
 @dataclass(frozen=True, eq=False)

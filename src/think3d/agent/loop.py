@@ -12,12 +12,8 @@ from __future__ import annotations
 
 import random
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
-
-import numpy as np
-from PIL import Image
 
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, UserStep
 from think3d.agent.prompts import render_prompt
@@ -38,10 +34,9 @@ from think3d.errors import InvalidInputError, ModelError
 from think3d.images import encode_image
 from think3d.limits import MAX_RENDER_SIDE, echo
 from think3d.models.base import ImagePart, Model, ToolCall
-from think3d.recon.preprocess import load_images
 from think3d.render import RenderOptions
 
-__all__ = ["POLICIES", "Policy", "PolicyName", "Think3DAgent", "encode_inputs"]
+__all__ = ["POLICIES", "Policy", "PolicyName", "Think3DAgent"]
 
 PolicyName = Literal["think3d", "no-tools", "self-refine", "fixed", "random"]
 POLICIES: tuple[PolicyName, ...] = ("think3d", "no-tools", "self-refine", "fixed", "random")
@@ -282,19 +277,3 @@ class Think3DAgent:
         for _ in range(self.policy.refine_rounds - 1):
             episode.steps.append(UserStep(render_prompt("refine")))
             self._ask(episode, tools=False)
-
-
-def encode_inputs(images: Sequence[object], max_side: int | None = None) -> tuple[ImagePart, ...]:
-    """Input images (paths, PIL images, arrays) as JPEG parts for a :class:`Task`.
-
-    Images are loaded as RGB; with ``max_side``, larger ones are downscaled (LANCZOS) so that
-    requests stay small. Reconstruction always uses the full-resolution originals.
-    """
-    parts = []
-    for image in load_images(images):
-        if max_side is not None and max(image.shape[:2]) > max_side:
-            pil = Image.fromarray(image)
-            pil.thumbnail((max_side, max_side), Image.Resampling.LANCZOS)
-            image = np.asarray(pil)
-        parts.append(ImagePart(encode_image(image, "jpeg", quality=92)))
-    return tuple(parts)

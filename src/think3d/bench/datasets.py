@@ -423,7 +423,7 @@ def _vsibench(root: Path, work: Path) -> list[Sample]:
 
 def _frame_sampler(video: Path):
     def frames() -> list[Any]:
-        from think3d.recon.preprocess import sample_video_frames
+        from think3d.images import sample_video_frames
 
         return sample_video_frames(video, VSI_FRAMES)
 

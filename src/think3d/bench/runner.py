@@ -25,7 +25,7 @@ from typing import Any
 
 from think3d._io import atomic_write_bytes, safe_name
 from think3d._json import parse_json
-from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs
+from think3d.agent import SceneSource, Task, Think3DAgent
 from think3d.agent.episode import Episode, ObservationStep
 from think3d.bench.samples import Sample
 from think3d.bench.scoring import score_answer
@@ -237,9 +237,9 @@ def _run_job(
     started = time.perf_counter()
     try:
         images = sample.load_images()
-        task = Task(
+        task = Task.from_images(
+            images,
             question=sample.question,
-            images=encode_inputs(images, max_side=1024),
             options=sample.options,
             id=sample.id,
             options_in_question=sample.options_in_question,

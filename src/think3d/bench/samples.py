@@ -53,7 +53,7 @@ class Sample:
         """The inputs as RGB arrays: the image files, or the sampled video frames."""
         if self.frames is not None:
             return self.frames()
-        from think3d.recon.preprocess import load_images
+        from think3d.images import load_images
 
         return load_images(list(self.images))
 

@@ -20,6 +20,7 @@ from rich.progress import (
 )
 
 from think3d.errors import Think3DError
+from think3d.limits import MAX_VIDEO_FRAMES
 from think3d.threads import default_threads, limit_threads
 
 if TYPE_CHECKING:
@@ -47,6 +48,9 @@ WeightsOption = Annotated[
     Path | None, typer.Option(help="Reconstruction weights (else the backend's variable or hub).")
 ]
 DeviceOption = Annotated[str, typer.Option(help="Reconstruction device: auto, cpu, cuda, ...")]
+FramesOption = Annotated[
+    int, typer.Option(min=1, max=MAX_VIDEO_FRAMES, help="Frames to sample from --video.")
+]
 
 SceneArgument = Annotated[Path, typer.Argument(help="A scene .npz (see `think3d demo-scene`).")]
 
@@ -82,7 +86,7 @@ def _check_inputs(images: list[Path] | None, video: Path | None) -> None:
 
 def _load_inputs(images: list[Path] | None, video: Path | None, frames: int) -> list:
     """The input images as RGB arrays: the given files, or frames sampled from the video."""
-    from think3d.recon.preprocess import load_images, sample_video_frames
+    from think3d.images import load_images, sample_video_frames
 
     return sample_video_frames(video, frames) if video else load_images(images or [])
 

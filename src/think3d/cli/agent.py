@@ -12,6 +12,7 @@ from think3d.cli._app import (
     DEFAULT_BACKEND,
     BackendOption,
     DeviceOption,
+    FramesOption,
     PresetOption,
     WeightsOption,
     _check_finite,
@@ -42,7 +43,7 @@ def ask(
         str | None, typer.Option(help="API key (else OPENAI_API_KEY / GEMINI_API_KEY).")
     ] = None,
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
-    frames: Annotated[int, typer.Option(min=1, max=256, help="Frames to sample from --video.")] = 7,
+    frames: FramesOption = 7,
     scene: Annotated[
         Path | None, typer.Option(help="A precomputed scene (think3d reconstruct) to explore.")
     ] = None,
@@ -64,7 +65,7 @@ def ask(
     out: Annotated[Path | None, typer.Option(help="Folder for the trajectory.")] = None,
 ) -> None:
     """Ask a question about images; the model may explore the reconstructed scene."""
-    from think3d.agent import Policy, SceneSource, Task, Think3DAgent, encode_inputs
+    from think3d.agent import Policy, SceneSource, Task, Think3DAgent
     from think3d.models.spec import create_model, parse_model_spec
 
     if not model:
@@ -81,7 +82,7 @@ def ask(
     chosen = Policy(policy)  # type: ignore[arg-type]
     inputs = _load_inputs(images, video, frames)
     options = {chr(ord("A") + k): text for k, text in enumerate(option or [])}
-    task = Task(question=question, images=encode_inputs(inputs, max_side=1024), options=options)
+    task = Task.from_images(inputs, question, options)
     if scene is not None:
         from think3d.scene import load_scene
 

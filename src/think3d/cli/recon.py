@@ -12,6 +12,7 @@ from think3d.cli._app import (
     DEFAULT_BACKEND,
     BackendOption,
     DeviceOption,
+    FramesOption,
     PresetOption,
     WeightsOption,
     _check_inputs,
@@ -35,7 +36,7 @@ def reconstruct_command(
         Path, typer.Option("--output", "-o", help="Scene .npz to write.")
     ] = Path("scene.npz"),
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
-    frames: Annotated[int, typer.Option(min=1, max=256, help="Frames to sample from --video.")] = 7,
+    frames: FramesOption = 7,
     backend: BackendOption = DEFAULT_BACKEND,
     preset: PresetOption = "small",
     weights: WeightsOption = None,

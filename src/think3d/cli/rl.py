@@ -59,8 +59,8 @@ def rl_build_data(
     """Sample MindCube training items (no evaluation scene) and precompute their scenes."""
     from think3d.bench.datasets import load_mindcube_table
     from think3d.bench.samples import write_ids
+    from think3d.images import load_images
     from think3d.recon import ReconstructionSettings, SceneCache, cache_key
-    from think3d.recon.preprocess import load_images
     from think3d.rl.data import build_training_set, missing_scenes, write_rows
 
     index, count = _shard(shard)

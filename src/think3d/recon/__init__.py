@@ -17,7 +17,7 @@ from think3d.recon.base import (
     register_backend,
 )
 from think3d.recon.cache import SceneCache, cache_key, default_cache_dir
-from think3d.recon.preprocess import load_images, pi3_target_size, sample_video_frames
+from think3d.recon.preprocess import pi3_target_size
 
 
 def _pi3(**options):  # lazy: importing think3d.recon must not import torch
@@ -61,9 +61,7 @@ __all__ = [
     "cache_key",
     "create_backend",
     "default_cache_dir",
-    "load_images",
     "pi3_target_size",
     "reconstruct",
     "register_backend",
-    "sample_video_frames",
 ]

@@ -6,9 +6,9 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from think3d.images import ImageInput, load_images
 from think3d.recon.base import Progress, ReconstructionSettings, Reconstructor, create_backend
 from think3d.recon.cache import SceneCache, cache_key
-from think3d.recon.preprocess import ImageInput, load_images
 from think3d.scene import Scene
 
 __all__ = ["Reconstruction", "reconstruct"]

@@ -24,9 +24,10 @@ from typing import Any
 import anyio
 
 from think3d._json import parse_json
-from think3d.agent import SceneSource, Task, Think3DAgent, encode_inputs
+from think3d.agent import SceneSource, Task, Think3DAgent
 from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
 from think3d.images import decode_image
+from think3d.limits import MAX_REQUEST_BYTES, MAX_REQUEST_IMAGES
 
 try:
     from starlette.applications import Starlette
@@ -40,8 +41,6 @@ except ImportError as exc:  # the CLI imports this module only for `think3d serv
 
 __all__ = ["ServeSettings", "build_app", "task_from_request"]
 
-_MAX_BODY_BYTES = 64 * 1024 * 1024
-_MAX_IMAGES = 64
 
 
 @dataclass(frozen=True)
@@ -80,11 +79,11 @@ def _image_bytes(url: str, fetch_urls: bool) -> bytes:
             )
         try:  # the standard library: no HTTP client of our own to depend on
             with urllib.request.urlopen(url, timeout=30.0) as response:
-                data = response.read(_MAX_BODY_BYTES + 1)
+                data = response.read(MAX_REQUEST_BYTES + 1)
         except (OSError, ValueError) as exc:  # HTTP errors, DNS, timeouts, bad URLs
             raise InvalidInputError(f"could not fetch an image URL ({exc})") from None
-        if len(data) > _MAX_BODY_BYTES:
-            raise InvalidInputError(f"an image URL gave over {_MAX_BODY_BYTES // 2**20} MB")
+        if len(data) > MAX_REQUEST_BYTES:
+            raise InvalidInputError(f"an image URL gave over {MAX_REQUEST_BYTES // 2**20} MB")
         return data
     raise InvalidInputError("image_url.url must be a data: or http(s): URL")
 
@@ -125,8 +124,8 @@ def task_from_request(body: Any, fetch_urls: bool = False) -> tuple[Task, list[A
                 )
                 if not isinstance(url, str):
                     raise InvalidInputError("image_url.url must be text")
-                if len(images) == _MAX_IMAGES:
-                    raise InvalidInputError(f"at most {_MAX_IMAGES} images per request")
+                if len(images) == MAX_REQUEST_IMAGES:
+                    raise InvalidInputError(f"at most {MAX_REQUEST_IMAGES} images per request")
                 images.append(
                     decode_image(_image_bytes(url, fetch_urls), f"image {len(images) + 1}")
                 )
@@ -137,7 +136,7 @@ def task_from_request(body: Any, fetch_urls: bool = False) -> tuple[Task, list[A
     question = "\n".join(t for t in texts if t.strip())
     if not question:
         raise InvalidInputError("the request has no question text")
-    task = Task(question=question, images=encode_inputs(images, max_side=1024))
+    task = Task.from_images(images, question)
     return task, images
 
 
@@ -156,8 +155,8 @@ def build_app(agent: Think3DAgent, reconstructor: Any, settings: ServeSettings) 
 
     async def completions(request: Request) -> JSONResponse:
         raw = await request.body()
-        if len(raw) > _MAX_BODY_BYTES:
-            return _error(413, f"the body is over {_MAX_BODY_BYTES // 2**20} MB")
+        if len(raw) > MAX_REQUEST_BYTES:
+            return _error(413, f"the body is over {MAX_REQUEST_BYTES // 2**20} MB")
         body, problem = parse_json(raw)
         if problem is not None:
             return _error(400, f"the body is not JSON ({problem})")

@@ -29,7 +29,7 @@ from think3d.agent.tool import (
     validate_arguments,
 )
 from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
-from think3d.images import encode_image
+from think3d.images import encode_image, sample_video_frames
 from think3d.recon.base import STAGES
 from think3d.scene import Scene, load_scene
 
@@ -131,14 +131,11 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         """
         from think3d.recon import create_backend
         from think3d.recon import reconstruct as run_reconstruction
-        from think3d.recon.preprocess import sample_video_frames
 
         try:
             if (images is None) == (video is None):
                 raise InvalidInputError("give either images (a list of paths) or video (a path)")
             if video is not None:
-                if not 1 <= frames <= 256:
-                    raise InvalidInputError(f"frames: must be 1 to 256, got {frames}")
                 inputs: list[Any] = sample_video_frames(store.path(video), frames)
             else:
                 if not images:
