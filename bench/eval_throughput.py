@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tests.chat_server import ChatServer, reply  # noqa: E402
 
-from think3d.agent import Policy, SceneSource, Think3DAgent  # noqa: E402
+from think3d.agent import Policy, Think3DAgent  # noqa: E402
 from think3d.bench.runner import run_eval  # noqa: E402
 from think3d.bench.samples import Sample  # noqa: E402
 from think3d.models.openai_chat import OpenAIChatModel  # noqa: E402
@@ -71,13 +71,7 @@ def main() -> None:
             for concurrency in (1, 8, 32):
                 out = Path(folder) / f"run_c{concurrency}"
                 started = time.perf_counter()
-                run_eval(
-                    items,
-                    agent,
-                    out,
-                    concurrency=concurrency,
-                    scene_for=lambda sample, images: SceneSource.lazy(images, "pi3"),
-                )
+                run_eval(items, agent, out, concurrency=concurrency)  # no-tools: no scene
                 rates[concurrency] = SAMPLES / (time.perf_counter() - started)
     print(f"{SAMPLES} samples, server delay {DELAY * 1000:.0f} ms, no-tools policy\n")
     print(f"{'concurrency':>11} {'samples/s':>10} {'vs 1':>6}")

@@ -15,6 +15,12 @@ models that ignore the format) fall back to documented heuristics:
    first sentence, else the last one (models lead or close with their conclusion), else
    anywhere in the reply.
 7. ``none``: nothing found; scorers count it as wrong.
+
+:func:`read_answer` is the one reader of a final reply: the agent loop records its result as
+the episode's answer and evaluation scores that same result. Without a benchmark it is
+:func:`parse_choice`; with one it reads the strict tag first, then the benchmark's official
+extractor (:mod:`think3d.extractors`), then (BLINK by default) our fallbacks as
+``lenient_<rule>``.
 """
 
 from __future__ import annotations
@@ -22,15 +28,46 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 from think3d._tags import tag_bodies
+from think3d.errors import InvalidInputError
+from think3d.extractors import OFFICIAL_EXTRACTORS
+from think3d.limits import echo
 
-__all__ = ["ParseMethod", "ParsedChoice", "answer_blocks", "parse_choice"]
+__all__ = [
+    "DEFAULT_LETTERS",
+    "PARSE_METHODS",
+    "ParseMethod",
+    "ParsedChoice",
+    "answer_blocks",
+    "lettered",
+    "offered_letters",
+    "parse_choice",
+    "read_answer",
+]
+
+DEFAULT_LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E", "F")
+"""The letters a question offers when its options are not known apart from its text: A–F, as
+many as the longest option list of the benchmarks (VSI-Bench has up to 4, MindCube 5, BLINK 4)."""
 
 ParseMethod = Literal[
-    "tag", "tag_multiple", "bare", "phrase", "option_token", "option_text", "none"
+    "tag",
+    "tag_multiple",
+    "bare",
+    "phrase",
+    "option_token",
+    "option_text",
+    "official",
+    "lenient_bare",
+    "lenient_phrase",
+    "lenient_option_token",
+    "lenient_option_text",
+    "none",
 ]
+"""How an answer was read: :func:`parse_choice`'s rules, and :func:`read_answer`'s
+``official`` (the benchmark's extractor) and ``lenient_<rule>`` (our fallback after it)."""
+PARSE_METHODS: tuple[ParseMethod, ...] = get_args(ParseMethod)
 
 # Keywords in any case, the letter in capitals only: "another option is a rotation" must not
 # read as option A.
@@ -53,13 +90,36 @@ class ParsedChoice:
         return self.method == "tag"
 
 
+def offered_letters(options: Mapping[str, str] | Sequence[str] = ()) -> tuple[str, ...]:
+    """The letters a question offers: its options' letters, else :data:`DEFAULT_LETTERS`. The
+    one rule of the agent loop, the scorers and the RL rewards.
+
+    >>> offered_letters({"A": "left", "B": "right"})
+    ('A', 'B')
+    >>> offered_letters([])
+    ('A', 'B', 'C', 'D', 'E', 'F')
+    """
+    return tuple(letter.upper() for letter in options) or DEFAULT_LETTERS
+
+
+def lettered(texts: Sequence[str]) -> dict[str, str]:
+    """Option texts in order as letter → text, lettered A, B, C, ...
+
+    >>> lettered(["left", "right"])
+    {'A': 'left', 'B': 'right'}
+    """
+    if len(texts) > 26:
+        raise InvalidInputError(f"options: at most 26 can be lettered, got {len(texts)}")
+    return {chr(ord("A") + k): text for k, text in enumerate(texts)}
+
+
 def answer_blocks(text: str) -> list[str]:
     """The stripped contents of every ``<answer>…</answer>`` block, in order."""
     return tag_bodies(text or "", "answer", ignore_case=True)
 
 
 def parse_choice(
-    text: str | None, options: Mapping[str, str] | Sequence[str] = ("A", "B", "C", "D")
+    text: str | None, options: Mapping[str, str] | Sequence[str] = DEFAULT_LETTERS
 ) -> ParsedChoice:
     """Extract a multiple-choice letter from a model's reply.
 
@@ -126,3 +186,57 @@ def _by_option_text(text: str, texts: Mapping[str, str], whole: bool = False) ->
             if re.search(rf"(?<![\w]){re.escape(value)}(?![\w])", lowered)
         ]
     return hits[0] if len(hits) == 1 else None
+
+
+def read_answer(
+    text: str | None,
+    options: Mapping[str, str] | Sequence[str] = (),
+    benchmark: str | None = None,
+    *,
+    tag_first: bool = True,
+    lenient: bool | None = None,
+) -> ParsedChoice:
+    """The answer of a final reply, read once for the episode and its score.
+
+    Args:
+        text: the model's reply.
+        options: letter → text, or the letters (none: :data:`DEFAULT_LETTERS`).
+        benchmark: ``mindcube``, ``blink`` or ``vsibench``: after a strict tag, read the way
+            that benchmark's code reads (see :mod:`think3d.extractors`); ``None``:
+            :func:`parse_choice` alone.
+        tag_first: read a strict ``<answer>`` tag before the official extractor (``False``:
+            the official extractor alone, exactly as the benchmark's code scores).
+        lenient: after the official extractor, try our fallbacks (``lenient_*``); default on
+            for BLINK only (in place of its official LLM step).
+
+    Examples:
+        >>> read_answer("<answer>B</answer>", "AB", "vsibench")
+        ParsedChoice(choice='B', method='tag')
+        >>> read_answer("B. The chair", "ABCD", "vsibench")
+        ParsedChoice(choice='B', method='official')
+    """
+    letters = offered_letters(options)
+    parsed = parse_choice(text, options or letters)
+    if benchmark is None:
+        return parsed
+    if benchmark not in OFFICIAL_EXTRACTORS:
+        raise InvalidInputError(
+            f"benchmark: {echo(benchmark)}; use one of {', '.join(OFFICIAL_EXTRACTORS)}"
+        )
+    if tag_first and parsed.method in ("tag", "tag_multiple") and parsed.choice is not None:
+        return parsed
+    official = OFFICIAL_EXTRACTORS[benchmark](text or "", letters)
+    if official is not None:
+        return ParsedChoice(official, "official")
+    use_lenient = benchmark == "blink" if lenient is None else lenient
+    if use_lenient and parsed.choice is not None and parsed.method in _LENIENT:
+        return ParsedChoice(parsed.choice, _LENIENT[parsed.method])
+    return ParsedChoice(None, "none")
+
+
+_LENIENT: dict[ParseMethod, ParseMethod] = {
+    "bare": "lenient_bare",
+    "phrase": "lenient_phrase",
+    "option_token": "lenient_option_token",
+    "option_text": "lenient_option_text",
+}

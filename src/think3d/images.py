@@ -26,6 +26,7 @@ __all__ = [
     "encode_image",
     "load_image",
     "load_images",
+    "load_inputs",
     "sample_video_frames",
     "save_image",
 ]
@@ -75,6 +76,18 @@ def load_images(images: Sequence[ImageInput]) -> list[np.ndarray]:
     if not loaded:
         raise InvalidInputError("images: at least one image is needed")
     return loaded
+
+
+def load_inputs(
+    images: Sequence[ImageInput] = (),
+    video: str | os.PathLike[str] | None = None,
+    frames: int = 7,
+) -> list[np.ndarray]:
+    """The input images of a question or a reconstruction, as RGB arrays: ``images``, or
+    ``frames`` frames sampled from ``video`` (exactly one of the two)."""
+    if bool(images) == (video is not None):
+        raise InvalidInputError("give either images or a video (with a frame count), not both")
+    return sample_video_frames(video, frames) if video is not None else load_images(images)
 
 
 def sample_video_frames(path: str | os.PathLike[str], count: int = 7) -> list[np.ndarray]:

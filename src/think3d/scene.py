@@ -237,6 +237,11 @@ class Scene:
         object.__setattr__(self, "cameras", cameras)
         object.__setattr__(self, "source", source)
 
+    def with_source(self, source: Mapping[str, Any]) -> Scene:
+        """The same points and cameras with other metadata (the arrays are shared, not copied:
+        they are read-only)."""
+        return Scene(self.points, self.colors, self.cameras, self.conf, source)
+
     @property
     def num_points(self) -> int:
         return int(self.points.shape[0])

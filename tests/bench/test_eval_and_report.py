@@ -3,6 +3,7 @@ identical results; reports and heatmaps rebuilt from the JSONL alone."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -16,7 +17,7 @@ import pytest
 from PIL import Image
 
 from think3d.bench.report import build_table, tool_use, write_report
-from think3d.bench.runner import read_results
+from think3d.bench.results import ResultRow, read_results
 
 from ..chat_server import ChatServer, reply
 
@@ -99,9 +100,7 @@ def test_eval_killed_halfway_resumes_with_identical_results(eval_env, tmp_path: 
         assert resumed.returncode == 0, resumed.stderr
 
     def key(rows):
-        return sorted(
-            (r["id"], r["run"], r["prediction"], r["correct"], r["renders"]) for r in rows
-        )
+        return sorted((r.id, r.run, r.prediction, r.correct, r.renders) for r in rows)
 
     final = read_results(out)
     assert len(final) == 8
@@ -114,8 +113,8 @@ def test_eval_killed_halfway_resumes_with_identical_results(eval_env, tmp_path: 
     ]
     assert len(lines) == 8 and len({(r["id"], r["run"]) for r in lines}) == 8
     row = final[0]
-    assert (out / row["trajectory"] / "trajectory.json").is_file()
-    assert row["views"] and row["reconstruction"]["backend"] == "pi3"
+    assert (out / row.trajectory / "trajectory.json").is_file()
+    assert row.views and row.reconstruction["backend"] == "pi3"
 
 
 def synthetic_results(folder: Path, accuracy_by_run: dict[int, dict[str, int]]) -> Path:
@@ -234,7 +233,7 @@ def test_vsi_table_has_the_paper_columns_and_blink_beside(tmp_path: Path):
         }
         for k in range(4)
     ]
-    table = build_table({"run": rows}, "vsibench")
+    table = build_table({"run": [ResultRow.from_json(r) for r in rows]}, "vsibench")
     assert table.columns == [
         "Route Plan",
         "Rel. Dir.",
@@ -273,7 +272,7 @@ def test_vsi_chance_row_fills_rel_dir_and_avg_like_the_accuracy():
             }
             for k in range(4)
         ]
-    table = build_table({"run": rows}, "vsibench")
+    table = build_table({"run": [ResultRow.from_json(r) for r in rows]}, "vsibench")
     rel_dir = (50 + 100 / 3 + 25) / 3  # 36.1: the mean of the levels, as for accuracy
     assert table.chance["Rel. Dir."] == pytest.approx(rel_dir)
     assert table.chance["Avg"] == pytest.approx((25 + rel_dir + 25 + 25) / 4)
@@ -284,8 +283,9 @@ def test_empty_cells_print_a_dash_and_seconds_share_one_population(tmp_path: Pat
     rows = read_results(
         synthetic_results(tmp_path / "A", {0: {"among": 5, "around": 6, "rotation": 7}})
     )
-    rows = [r for r in rows if r["category"] != "rotation"]
-    rows[0]["seconds"] = {**rows[0]["seconds"], "reconstruction": 20.0}  # 1 of 20 reconstructs
+    rows = [r for r in rows if r.category != "rotation"]
+    seconds = {**rows[0].seconds, "reconstruction": 20.0}  # 1 of 20 reconstructs
+    rows[0] = dataclasses.replace(rows[0], seconds=seconds)
     table = build_table({"A": rows}, "mindcube")
     assert "nan" not in table.markdown() and "| – |" in table.markdown()
     use = tool_use(rows)

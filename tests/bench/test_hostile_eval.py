@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 from think3d.agent import Policy, SceneSource, Think3DAgent
 from think3d.bench.report import build_table, tool_use
-from think3d.bench.runner import read_results, run_eval
+from think3d.bench.results import read_results
+from think3d.bench.runner import run_eval
 from think3d.bench.samples import Sample
 from think3d.errors import InvalidInputError
 
@@ -53,7 +54,7 @@ near_result = st.fixed_dictionaries(
 
 
 def outcome(rows):
-    return sorted((r["id"], r["run"], r["status"], r["prediction"], r["correct"]) for r in rows)
+    return sorted((r.id, r.run, r.status, r.prediction, r.correct) for r in rows)
 
 
 def test_malformed_replies_fail_their_samples_only_and_survive_a_kill(eval_env, tmp_path: Path):
@@ -64,9 +65,9 @@ def test_malformed_replies_fail_their_samples_only_and_survive_a_kill(eval_env, 
         kill_after_results(eval_command(server, data, weights, out), env, out, 3)
         resumed = run_command(eval_command(server, data, weights, out), env)
     rows = read_results(tmp_path / "ref")
-    failed = [r for r in rows if r["status"] == "model_error"]
+    failed = [r for r in rows if r.status == "model_error"]
     assert len(rows) == 8 and 0 < len(failed) < 8  # the others were evaluated
-    assert all("not JSON" in r["error"] for r in failed)
+    assert all("not JSON" in r.error for r in failed)
     for run in (reference, resumed):
         # Non-zero, with a summary that counts the failures, on one line; no traceback.
         assert run.returncode == 2
@@ -135,7 +136,7 @@ def test_ids_that_sanitise_alike_get_their_own_folders_and_duplicates_are_refuse
             assert not (out / "results.jsonl").exists()
             return
         run_eval(samples, agent, out, scene_for=no_scene)
-    folders = {r["id"]: r["trajectory"] for r in read_results(out)}
+    folders = {r.id: r.trajectory for r in read_results(out)}
     assert set(folders) == set(ids) and len(set(folders.values())) == 2
     for sample_id, folder in folders.items():
         saved = json.loads((out / folder / "trajectory.json").read_text())
@@ -144,7 +145,7 @@ def test_ids_that_sanitise_alike_get_their_own_folders_and_duplicates_are_refuse
 
 
 def no_scene(sample, images):
-    return SceneSource.lazy(images, "pi3")  # never reconstructed: the policy uses no tools
+    return SceneSource.none()  # never asked: the policy uses no tools
 
 
 @fuzz()
@@ -155,7 +156,7 @@ def test_property_reports_read_only_well_formed_result_lines(lines, tmp_path_fac
         handle.writelines(json.dumps(line) + "\n" for line in lines)
         handle.write('{"id": "torn", "run": 0, "categ')
     good = read_results(folder)
-    assert {r["id"] for r in good} >= {f"among_{k}" for k in range(3, 10)}  # untouched ids
+    assert {r.id for r in good} >= {f"among_{k}" for k in range(3, 10)}  # untouched ids
     # What write_report computes from the lines (its heatmaps are tested elsewhere: slow here).
     table = build_table({"run": good}, "mindcube")
     assert 9 <= table.rows["run"]["Among"][2] <= 11

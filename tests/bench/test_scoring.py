@@ -6,16 +6,17 @@ import json
 
 import pytest
 
-from think3d.bench.scoring import (
-    blink_extract,
-    extract_answer,
-    mean_relative_accuracy,
-    mindcube_extract,
-    score_answer,
-    vsi_extract,
-)
+from think3d.answers import read_answer
+from think3d.bench.scoring import mean_relative_accuracy, score_answer
+from think3d.extractors import blink_extract, mindcube_extract, vsi_extract
 
 from ..test_cli import think3d
+
+
+def extract_answer(text, benchmark, options, **options_of_reading):
+    """``read_answer`` for a benchmark, as a (prediction, method) pair."""
+    parsed = read_answer(text, options, benchmark, **options_of_reading)
+    return parsed.choice, parsed.method
 
 
 @pytest.mark.parametrize(

@@ -9,7 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from think3d.recon import ReconstructionSettings, SceneCache, cache_key, reconstruct
+from think3d.recon import (
+    BackendOptions,
+    ReconstructionSettings,
+    SceneCache,
+    cache_key,
+    create_backend,
+    reconstruct,
+)
 from think3d.scene import Camera, Scene, load_scene, scene_from_rgbd
 from think3d.synthetic import pinhole
 
@@ -121,7 +128,7 @@ def test_unknown_backend_lists_the_known_ones():
     from think3d.errors import InvalidInputError
 
     with pytest.raises(InvalidInputError, match="colmap, da3, pi3"):
-        reconstruct(images(), "vggt", cache=False)
+        create_backend(BackendOptions("vggt"))
 
 
 def _rewrite(path: Path, **fields) -> None:

@@ -8,12 +8,14 @@ import pytest
 
 from think3d.errors import ReconstructionError
 from think3d.geometry import look_at
-from think3d.recon import reconstruct
+from think3d.recon import BackendOptions, create_backend, reconstruct
 from think3d.recon.postprocess import reanchor
 from think3d.scene import Camera
 from think3d.synthetic import Box, pinhole, raycast
 
 pytest.importorskip("pycolmap")
+
+COLMAP = create_backend(BackendOptions("colmap"))
 
 
 def textured_views(count: int = 5):
@@ -40,7 +42,7 @@ def textured_views(count: int = 5):
 
 def test_recovers_known_poses_up_to_scale():
     images, truth = textured_views()
-    scene = reconstruct(images, "colmap", cache=False).scene
+    scene = reconstruct(images, COLMAP, cache=False).scene
     assert scene.num_cameras == len(truth) and scene.num_points > 100
     true_poses, _ = reanchor(np.stack([c.c2w for c in truth]), np.zeros((1, 3)))
     estimated = np.stack([c.c2w for c in scene.cameras])
@@ -62,10 +64,10 @@ def test_recovers_known_poses_up_to_scale():
 def test_real_few_view_images_fail_cleanly_naming_pi3(shared_copy):
     folder = shared_copy("house")
     with pytest.raises(ReconstructionError, match="pi3"):
-        reconstruct(sorted(folder.glob("image_*.png")), "colmap", cache=False)
+        reconstruct(sorted(folder.glob("image_*.png")), COLMAP, cache=False)
 
 
 def test_one_image_is_a_clear_error():
     images, _ = textured_views(2)
     with pytest.raises(ReconstructionError, match="at least 2"):
-        reconstruct(images[:1], "colmap", cache=False)
+        reconstruct(images[:1], COLMAP, cache=False)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from think3d.errors import InvalidInputError
-from think3d.recon import ReconstructionSettings
+from think3d.recon import ReconstructionSettings, reconstruct
 from think3d.recon.da3.backend import DA3Reconstructor
 from think3d.recon.da3.network import RAY_NORM, _reference_order
 from think3d.recon.da3.preprocess import da3_resize
@@ -186,7 +186,8 @@ def test_the_backend_runs_on_a_tiny_checkpoint(tiny):
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 255, (60, 80, 3), dtype=np.uint8) for _ in range(3)]
     backend = DA3Reconstructor(weights=tiny, device="cpu", process_res=56)
-    scene = backend.reconstruct(images, ReconstructionSettings(edge_rtol=None))
+    settings = ReconstructionSettings(edge_rtol=None)
+    scene = reconstruct(images, backend, settings=settings, cache=False).scene
     assert scene.num_cameras == 3 and scene.num_points > 0
     assert [(c.width, c.height) for c in scene.cameras] == [(80, 60)] * 3
     assert np.allclose(scene.cameras[0].c2w, np.eye(4), atol=1e-5)

@@ -60,11 +60,13 @@ def serve(room, tmp_path, monkeypatch):
     monkeypatch.setenv("THINK3D_CACHE_DIR", str(tmp_path / "cache"))
 
     def start(backend_server, concurrency=16):
-        agent = Think3DAgent(make_model(backend_server, attempts=2))
+        agent = Think3DAgent(
+            make_model(backend_server, attempts=2), reconstructor=RoomBackend(room)
+        )
         settings = ServeSettings(
             name="think3d/scripted", out=tmp_path / "runs", concurrency=concurrency
         )
-        return running(build_app(agent, RoomBackend(room), settings))
+        return running(build_app(agent, settings))
 
     return start
 

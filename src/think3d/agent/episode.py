@@ -15,25 +15,27 @@ import numpy as np
 from PIL import Image
 
 from think3d._io import atomic_write_bytes
-from think3d._json import read_json
 from think3d.agent.tool import RenderArgs
-from think3d.answers import ParsedChoice
+from think3d.answers import ParsedChoice, offered_letters
 from think3d.errors import InvalidInputError
 from think3d.images import ImageInput, encode_image, load_images
 from think3d.models.base import ImagePart, ModelReply, ToolCall, Usage
 
 __all__ = [
     "TASK_IMAGE_SIDE",
+    "TRAJECTORY_FORMAT",
     "Episode",
     "EpisodeStatus",
     "ModelStep",
     "ObservationStep",
     "Task",
     "encode_task_images",
-    "load_episode_json",
 ]
 
 EpisodeStatus = Literal["answered", "unparsed", "model_error", "turn_limit", "running"]
+
+TRAJECTORY_FORMAT = "think3d-trajectory-v1"
+"""The ``format`` of a saved ``trajectory.json`` (read back by ``agent.trajectory``)."""
 
 TASK_IMAGE_SIDE = 1024
 """Long side of the input images a model is sent (larger ones are downscaled): requests stay
@@ -51,6 +53,9 @@ class Task:
         id: a stable identifier (benchmark item id); random when not given.
         options_in_question: the question already lists the options; the prompt then shows
             them only there (``options`` still drive answer parsing).
+        benchmark: the benchmark the question comes from (``mindcube``, ``blink``,
+            ``vsibench``): its answer is then read the way that benchmark reads answers
+            (:func:`~think3d.answers.read_answer`); ``None`` for a free question.
     """
 
     question: str
@@ -58,6 +63,7 @@ class Task:
     options: Mapping[str, str] = field(default_factory=dict)
     id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
     options_in_question: bool = False
+    benchmark: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.question, str) or not isinstance(self.id, str):
@@ -82,6 +88,7 @@ class Task:
         *,
         id: str | None = None,
         options_in_question: bool = False,
+        benchmark: str | None = None,
     ) -> Task:
         """A task over input images (paths, PIL images or RGB arrays), each sent to the model
         as a JPEG at most :data:`TASK_IMAGE_SIDE` pixels on its long side."""
@@ -91,12 +98,14 @@ class Task:
             images=encode_task_images(images),
             options=dict(options or {}),
             options_in_question=options_in_question,
+            benchmark=benchmark,
             **named,
         )
 
     @property
-    def letters(self) -> list[str]:
-        return list(self.options) or ["A", "B", "C", "D", "E", "F"]
+    def letters(self) -> tuple[str, ...]:
+        """The letters the task offers (:func:`~think3d.answers.offered_letters`)."""
+        return offered_letters(self.options)
 
 
 def encode_task_images(images: Sequence[ImageInput]) -> tuple[ImagePart, ...]:
@@ -198,12 +207,13 @@ class Episode:
             return names[id(image)]
 
         document = {
-            "format": "think3d-trajectory-v1",
+            "format": TRAJECTORY_FORMAT,
             "task": {
                 "id": self.task.id,
                 "question": self.task.question,
                 "options": dict(self.task.options),
                 "options_in_question": self.task.options_in_question,
+                "benchmark": self.task.benchmark,
                 "images": [
                     image_ref(image, f"input_{k}")
                     for k, image in enumerate(self.task.images, start=1)
@@ -224,10 +234,7 @@ class Episode:
             },
             "error": self.error,
             "seconds": self.seconds,
-            "usage": {
-                "prompt_tokens": self.usage.prompt_tokens,
-                "completion_tokens": self.usage.completion_tokens,
-            },
+            "usage": self.usage.to_json(),
             "reconstruction": self.reconstruction,
             "renders": len(self.renders),
         }
@@ -242,10 +249,7 @@ def _step_json(step: Step, image_ref) -> dict[str, Any]:
             "type": "model",
             "text": step.reply.text,
             "tool_calls": [_call_json(call) for call in step.tool_calls],
-            "usage": {
-                "prompt_tokens": step.reply.usage.prompt_tokens,
-                "completion_tokens": step.reply.usage.completion_tokens,
-            },
+            "usage": step.reply.usage.to_json(),
             "latency_s": step.reply.latency_s,
             "attempts": step.reply.attempts,
             "finish_reason": step.reply.finish_reason,
@@ -268,14 +272,3 @@ def _step_json(step: Step, image_ref) -> dict[str, Any]:
 
 def _call_json(call: ToolCall) -> dict[str, Any]:
     return {"id": call.id, "name": call.name, "arguments": call.arguments}
-
-
-def load_episode_json(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read a saved ``trajectory.json`` (a folder or the file itself) as a dict."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "trajectory.json"
-    document = read_json(path, "trajectory")
-    if document.get("format") != "think3d-trajectory-v1":
-        raise InvalidInputError(f"{path}: not a think3d trajectory")
-    return document

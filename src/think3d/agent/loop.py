@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -29,11 +30,12 @@ from think3d.agent.tool import (
     render_tool_view,
     validate_arguments,
 )
-from think3d.answers import parse_choice
+from think3d.answers import read_answer
 from think3d.errors import InvalidInputError, ModelError
-from think3d.images import encode_image
+from think3d.images import ImageInput, encode_image
 from think3d.limits import MAX_RENDER_SIDE, echo
 from think3d.models.base import ImagePart, Model, ToolCall
+from think3d.recon.base import Reconstructor
 from think3d.render import RenderOptions
 
 __all__ = ["POLICIES", "Policy", "PolicyName", "Think3DAgent"]
@@ -84,6 +86,8 @@ class Think3DAgent:
         tool: the render tool: one of its Table 3 rows (``RENDER_VIEW.ablated("table3-row3")``)
             and its views (``RENDER_VIEW.with_views("paper")``).
         render_options: how points are drawn.
+        reconstructor: what :meth:`scene_for` reconstructs a task's images with (``None``: the
+            caller gives every scene, or the policy never renders).
     """
 
     model: Model
@@ -95,6 +99,7 @@ class Think3DAgent:
     policy: Policy = field(default_factory=Policy)
     render_options: RenderOptions | None = None
     tool: ToolSpec = RENDER_VIEW
+    reconstructor: Reconstructor | None = None
 
     def __post_init__(self) -> None:
         if self.protocol not in ("native", "text"):
@@ -111,7 +116,26 @@ class Think3DAgent:
 
     @property
     def uses_tools(self) -> bool:
+        """The model is offered the render tool."""
         return self.policy.name == "think3d" and self.max_renders > 0
+
+    @property
+    def needs_scene(self) -> bool:
+        """An episode may render: the model has the tool, or the policy injects views."""
+        injected = {"fixed": len(self.policy.fixed_views), "random": self.policy.random_views}
+        return self.uses_tools or injected.get(self.policy.name, 0) > 0
+
+    def scene_for(self, images: Sequence[ImageInput]) -> SceneSource:
+        """The scene of a task over ``images``: reconstructed on the first render, through the
+        cache, with :attr:`reconstructor`; none at all when the policy never renders."""
+        if not self.needs_scene:
+            return SceneSource.none()
+        if self.reconstructor is None:
+            raise InvalidInputError(
+                f"policy {self.policy.name!r} renders views, but the agent has no "
+                "reconstructor: build it with a backend (build_agent) or pass a SceneSource"
+            )
+        return SceneSource.lazy(images, self.reconstructor)
 
     def run(self, task: Task, scene: SceneSource) -> Episode:
         """Run one episode; never raises for model mistakes or model backend failures."""
@@ -144,7 +168,10 @@ class Think3DAgent:
             episode.error = str(exc)
         episode.add_seconds("total", time.perf_counter() - started)
         if episode.status != "model_error":
-            episode.answer = parse_choice(episode.final_text, task.options or task.letters)
+            # The one reading of the answer: evaluation scores this same result.
+            episode.answer = read_answer(
+                episode.final_text, task.options or task.letters, task.benchmark
+            )
             if episode.answer.choice is not None:
                 episode.status = "answered"
             elif episode.status == "running":

@@ -16,18 +16,22 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from typing import Literal
 
 from think3d._json import parse_json
 from think3d._tags import tag_bodies
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, UserStep
 from think3d.agent.tool import ToolSpec
 from think3d.limits import MAX_TOOL_CALLS
-from think3d.models.base import ImagePart, Message, ModelReply, TextPart, ToolCall
+from think3d.models.base import (
+    ImagePart,
+    Message,
+    ModelReply,
+    ProtocolName,
+    TextPart,
+    ToolCall,
+)
 
 __all__ = ["ProtocolName", "build_messages", "read_tool_calls", "system_prompt", "task_layout"]
-
-ProtocolName = Literal["native", "text"]
 
 
 def read_tool_calls(

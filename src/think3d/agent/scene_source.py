@@ -1,5 +1,5 @@
 """Where the agent's scene comes from: reconstructed lazily on the first render (at most
-once per question, through the cache), or given up front."""
+once per question, through the cache), given up front, or none (a policy that never renders)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from think3d.images import ImageInput
 from think3d.recon.base import ReconstructionSettings, Reconstructor
 from think3d.recon.cache import SceneCache
 from think3d.scene import Scene
@@ -27,14 +28,15 @@ class SceneSource:
     """A scene for one task.
 
     Use :meth:`fixed` for a precomputed scene (``think3d ask --scene``, RL over cached point
-    clouds) or :meth:`lazy` to reconstruct the task's images on first use.
+    clouds), :meth:`lazy` to reconstruct the task's images on first use, or :meth:`none` for
+    an episode that never renders (``Think3DAgent.scene_for`` picks).
     """
 
     def __init__(
         self,
         scene: Scene | None = None,
-        images: Sequence[Any] = (),
-        backend: Reconstructor | str | None = None,
+        images: Sequence[ImageInput] = (),
+        backend: Reconstructor | None = None,
         settings: ReconstructionSettings | None = None,
         cache: SceneCache | bool | None = True,
     ) -> None:
@@ -52,13 +54,18 @@ class SceneSource:
     @classmethod
     def lazy(
         cls,
-        images: Sequence[Any],
-        backend: Reconstructor | str = "pi3",
+        images: Sequence[ImageInput],
+        backend: Reconstructor,
         *,
         settings: ReconstructionSettings | None = None,
         cache: SceneCache | bool | None = True,
     ) -> SceneSource:
         return cls(images=images, backend=backend, settings=settings, cache=cache)
+
+    @classmethod
+    def none(cls) -> SceneSource:
+        """No scene: :meth:`get` is a bug (the agent asks only when its policy renders)."""
+        return cls()
 
     @property
     def loaded(self) -> bool:
@@ -79,11 +86,13 @@ class SceneSource:
                     "points": self._scene.num_points,
                 },
             )
+        if self._backend is None:
+            raise RuntimeError("SceneSource.none() has no scene: this policy was not to render")
         from think3d.recon.api import reconstruct
 
         started = time.perf_counter()
         result = reconstruct(
-            self._images, self._backend or "pi3", settings=self._settings, cache=self._cache
+            self._images, self._backend, settings=self._settings, cache=self._cache
         )
         self._scene = result.scene
         self._reported = True

@@ -12,20 +12,34 @@ import io
 import os
 import statistics
 from collections import Counter, defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from think3d._io import atomic_write_bytes
 from think3d._json import read_json
+from think3d.answers import offered_letters
 from think3d.bench.paper import matching_rows
-from think3d.bench.runner import read_results
+from think3d.bench.results import ResultRow, read_results
 from think3d.bench.scoring import BLINK_CHANCE_ALWAYS_B, mean_std
 from think3d.bench.scoring import accuracy as percent
 from think3d.errors import InvalidInputError, MissingDependencyError
 
-__all__ = ["COLUMNS", "ReportTable", "build_table", "tool_use", "write_report"]
+__all__ = [
+    "COLUMNS",
+    "HEATMAP_AZIMUTH_EDGES",
+    "HEATMAP_ELEVATION_EDGES",
+    "ReportTable",
+    "build_table",
+    "heatmap_counts",
+    "heatmap_png",
+    "tool_use",
+    "write_heatmap",
+    "write_report",
+]
 
 COLUMNS = {
     "mindcube": ["Among", "Rotation", "Around", "Overall"],
@@ -47,7 +61,8 @@ class ReportTable:
     chance: dict[str, float]
     paper: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
 
-    def markdown(self, baseline: str | None = None) -> str:
+    def markdown(self, baseline: str | None = None, decimals: int = 1) -> str:
+        """The table in Markdown; ``baseline`` names a row to show deltas against."""
         header = "| run | " + " | ".join(self.columns) + " |"
         lines = [header, "|" + "---|" * (len(self.columns) + 1)]
         for name, cells in self.rows.items():
@@ -57,11 +72,11 @@ class ReportTable:
                     values.append("–")  # no data for this cell
                     continue
                 mean, std, n = cells[column]
-                text = f"{mean:.1f} ± {std:.1f} (n={n})"
+                text = f"{mean:.{decimals}f} ± {std:.{decimals}f} (n={n})"
                 if baseline and baseline in self.rows and name != baseline:
                     base = self.rows[baseline].get(column)
                     if base is not None:
-                        text += f" ({mean - base[0]:+.1f})"
+                        text += f" ({mean - base[0]:+.{decimals}f})"
                 values.append(text)
             lines.append(f"| {name} | " + " | ".join(values) + " |")
             for label, numbers in self.paper.get(name, {}).items():
@@ -74,7 +89,8 @@ class ReportTable:
             lines.append(
                 "| chance | "
                 + " | ".join(
-                    f"{self.chance[c]:.1f}" if c in self.chance else "" for c in self.columns
+                    f"{self.chance[c]:.{decimals}f}" if c in self.chance else ""
+                    for c in self.columns
                 )
                 + " |"
             )
@@ -95,13 +111,16 @@ class ReportTable:
         return buffer.getvalue()
 
 
-def _per_run_accuracy(rows: list[dict[str, Any]], benchmark: str) -> dict[int, dict[str, float]]:
-    """Per run, the columns' accuracy from each row's ``correct`` (a bool, or an expected
-    score in [0, 1] for the chance row: both are aggregated the same way)."""
+def _per_run_accuracy(
+    scores: Iterable[tuple[int, str, float]], benchmark: str
+) -> dict[int, dict[str, float]]:
+    """Per run, the columns' accuracy from (run, category, score) triples: a row's ``correct``
+    (0 or 1), or an expected score in [0, 1] for the chance row; both aggregate the same way,
+    with each benchmark's own rule (MindCube's pooled Overall; VSI's Rel. Dir. as the mean of
+    its levels and Avg as the mean of the four tasks)."""
     by_run: dict[int, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-    for row in rows:
-        category = _MINDCUBE.get(row["category"], row["category"])
-        by_run[int(row["run"])][category].append(float(row["correct"]))
+    for run, category, score in scores:
+        by_run[run][_MINDCUBE.get(category, category)].append(score)
     result: dict[int, dict[str, float]] = {}
     for run, categories in by_run.items():
         accuracy = {c: percent(v) for c, v in categories.items()}
@@ -119,11 +138,9 @@ def _per_run_accuracy(rows: list[dict[str, Any]], benchmark: str) -> dict[int, d
     return result
 
 
-def _counts(rows: list[dict[str, Any]], benchmark: str) -> dict[str, int]:
-    first_run = min(int(r["run"]) for r in rows)
-    counter = Counter(
-        _MINDCUBE.get(r["category"], r["category"]) for r in rows if int(r["run"]) == first_run
-    )
+def _counts(rows: Sequence[ResultRow], benchmark: str) -> dict[str, int]:
+    first_run = min(r.run for r in rows)
+    counter = Counter(_MINDCUBE.get(r.category, r.category) for r in rows if r.run == first_run)
     counts = dict(counter)
     if benchmark == "mindcube":
         counts["Overall"] = sum(counter.values())
@@ -133,22 +150,22 @@ def _counts(rows: list[dict[str, Any]], benchmark: str) -> dict[str, int]:
     return counts
 
 
-def _chance(rows: list[dict[str, Any]], benchmark: str) -> dict[str, float]:
+def _chance(rows: Sequence[ResultRow], benchmark: str) -> dict[str, float]:
     """Guessing uniformly among each question's options, aggregated like the accuracy (so VSI's
     Rel. Dir. is the mean of its levels and Avg the mean of the four tasks)."""
     if benchmark == "blink":
         return {"Multi-view": 100 * BLINK_CHANCE_ALWAYS_B}
-    first_run = min(int(r["run"]) for r in rows)
+    first_run = min(r.run for r in rows)
     guesses = [
-        {**row, "correct": 1.0 / max(1, len(row.get("options") or {}) or 4)}
+        (row.run, row.category, 1.0 / len(offered_letters(row.options)))
         for row in rows
-        if int(row["run"]) == first_run
+        if row.run == first_run
     ]
     return _per_run_accuracy(guesses, benchmark)[first_run]
 
 
 def build_table(
-    runs: dict[str, list[dict[str, Any]]],
+    runs: Mapping[str, Sequence[ResultRow]],
     benchmark: str,
     settings: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> ReportTable:
@@ -159,10 +176,12 @@ def build_table(
     chance: dict[str, float] = {}
     paper: dict[str, dict[str, dict[str, float]]] = {}
     for name, rows in runs.items():
-        rows = [r for r in rows if r.get("benchmark") == benchmark]
+        rows = [r for r in rows if r.benchmark == benchmark]
         if not rows:
             continue
-        per_run = _per_run_accuracy(rows, benchmark)
+        per_run = _per_run_accuracy(
+            ((r.run, r.category, float(r.correct)) for r in rows), benchmark
+        )
         counts = _counts(rows, benchmark)
         cells = {}
         for column in columns:
@@ -188,62 +207,77 @@ def build_table(
     return ReportTable(benchmark, columns, table_rows, chance, paper)
 
 
-def tool_use(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def tool_use(rows: Sequence[ResultRow]) -> dict[str, Any]:
     """Renders per episode, the global/ego split, camera choices, tokens and latency."""
-    views = [v for r in rows for v in r.get("views") or []]
-    modes = Counter(v["mode"] for v in views)
+    views = [v for r in rows for v in r.views]
+    modes = Counter(v.mode for v in views)
     # Every stage is averaged over all episodes (a stage an episode skipped counts 0 s), so
     # the stages add up to the total: reconstruction happens once per question, or never.
-    stages = sorted({key for row in rows for key in (row.get("seconds") or {})})
-    seconds = {
-        key: [float((row.get("seconds") or {}).get(key, 0.0)) for row in rows] for key in stages
-    }
-    tokens = [r["tokens"]["prompt"] + r["tokens"]["completion"] for r in rows if r.get("tokens")]
+    stages = sorted({key for row in rows for key in row.seconds})
+    seconds = {key: [float(row.seconds.get(key, 0.0)) for row in rows] for key in stages}
+    tokens = [r.usage.total_tokens for r in rows if r.usage.total_tokens]
     return {
         "episodes": len(rows),
-        "renders_per_episode": statistics.fmean(r.get("renders", 0) for r in rows) if rows else 0.0,
+        "renders_per_episode": statistics.fmean(r.renders for r in rows) if rows else 0.0,
         "global_share": modes["global"] / len(views) if views else float("nan"),
         "ego_share": modes["ego"] / len(views) if views else float("nan"),
-        "cameras": dict(sorted(Counter(v["camera"] for v in views).items())),
+        "cameras": dict(sorted(Counter(v.camera for v in views).items())),
         "tokens_per_sample": statistics.fmean(tokens) if tokens else 0.0,
         "seconds_per_sample": {k: statistics.fmean(v) for k, v in sorted(seconds.items())},
-        "unparsed": sum(1 for r in rows if r.get("method") == "none"),
-        "methods": dict(sorted(Counter(str(r.get("method", "none")) for r in rows).items())),
-        "failures": sum(1 for r in rows if r.get("status") in ("model_error", "error")),
+        "unparsed": sum(1 for r in rows if r.method == "none"),
+        "methods": dict(sorted(Counter(r.method for r in rows).items())),
+        "failures": sum(1 for r in rows if r.failed),
     }
 
 
-def write_heatmap(rows: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
-    """Azimuth x elevation histogram of the chosen views (PNG)."""
+HEATMAP_AZIMUTH_EDGES = tuple(float(a) for a in range(-180, 181, 15))
+"""Bin edges of the viewpoint heatmap's azimuth axis (15° bins)."""
+HEATMAP_ELEVATION_EDGES = tuple(float(e) for e in range(-90, 91, 15))
+"""Bin edges of its elevation axis (15° bins)."""
+
+
+def heatmap_counts(rows: Sequence[ResultRow]) -> np.ndarray:
+    """Views per (elevation, azimuth) bin of :data:`HEATMAP_ELEVATION_EDGES` ×
+    :data:`HEATMAP_AZIMUTH_EDGES`: ``(12, 24)`` int, row 0 the lowest elevations. The PNG
+    heatmaps of reports and the viewer's panel both show these counts."""
+    views = [v for r in rows for v in r.views]
+    counts, _, _ = np.histogram2d(
+        [v.elevation for v in views],
+        [v.azimuth for v in views],
+        bins=[np.asarray(HEATMAP_ELEVATION_EDGES), np.asarray(HEATMAP_AZIMUTH_EDGES)],
+    )
+    return counts.astype(int)
+
+
+def heatmap_png(counts: np.ndarray, title: str) -> bytes:
+    """The PNG of :func:`heatmap_counts`' counts (matplotlib)."""
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        import numpy as np
     except ImportError as exc:
         raise MissingDependencyError(
             "heatmaps need matplotlib: pip install 'think3d[bench]'"
         ) from exc
-    views = [v for r in rows for v in r.get("views") or []]
-    azimuth = [v["azimuth"] for v in views]
-    elevation = [v["elevation"] for v in views]
-    counts, _, _ = np.histogram2d(
-        elevation, azimuth, bins=[np.linspace(-90, 90, 13), np.linspace(-180, 180, 25)]
-    )
     figure, axis = plt.subplots(figsize=(7, 3.6), dpi=120)
     shown = axis.imshow(
         counts, origin="lower", extent=(-180, 180, -90, 90), aspect="auto", cmap="viridis"
     )
     axis.set_xlabel("azimuth (°)")
     axis.set_ylabel("elevation (°)")
-    axis.set_title(f"{title} ({len(views)} views)")
+    axis.set_title(f"{title} ({int(counts.sum())} views)")
     figure.colorbar(shown, ax=axis, label="views")
     figure.tight_layout()
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png")
     plt.close(figure)
-    atomic_write_bytes(path, buffer.getvalue())
+    return buffer.getvalue()
+
+
+def write_heatmap(rows: Sequence[ResultRow], path: Path, title: str) -> Path:
+    """Azimuth x elevation histogram of the chosen views (PNG, written atomically)."""
+    atomic_write_bytes(path, heatmap_png(heatmap_counts(rows), title))
     return path
 
 
@@ -293,11 +327,11 @@ def write_report(
             + ", ".join(f"{method} {count}" for method, count in use["methods"].items())
             + " |"
         )
-        by_benchmark = defaultdict(list)
+        by_benchmark: dict[tuple[str, str], list[ResultRow]] = defaultdict(list)
         for row in rows:
-            by_benchmark[(row.get("benchmark"), row.get("category"))].append(row)
-        for (benchmark, category), group in sorted(by_benchmark.items(), key=str):
-            if any(r.get("views") for r in group):
+            by_benchmark[(row.benchmark, row.category)].append(row)
+        for (benchmark, category), group in sorted(by_benchmark.items()):
+            if any(r.views for r in group):
                 write_heatmap(
                     group,
                     out / f"heatmap_{name}_{benchmark}_{_slug(category)}.png",

@@ -24,20 +24,21 @@ from pathlib import Path
 from typing import Any
 
 from think3d._io import atomic_write_bytes, safe_name
-from think3d._json import parse_json
 from think3d.agent import SceneSource, Task, Think3DAgent
 from think3d.agent.episode import Episode, ObservationStep
+from think3d.bench.results import RESULTS, ResultRow, read_results
 from think3d.bench.samples import Sample
-from think3d.bench.scoring import score_answer
+from think3d.bench.scoring import is_correct
 from think3d.errors import InvalidInputError, Think3DError
+from think3d.images import ImageInput
 from think3d.limits import echo
 
-__all__ = ["RETRIED", "EvalJob", "failures", "read_results", "run_eval"]
+__all__ = ["EvalJob", "SceneFor", "run_eval"]
 
 logger = logging.getLogger(__name__)
-RESULTS = "results.jsonl"
-RETRIED = ("model_error", "error")
-"""Statuses of results that a rerun of the same evaluation tries again."""
+
+SceneFor = Callable[[Sample, list[ImageInput]], SceneSource]
+"""The scene of a sample, given its loaded input images."""
 
 
 @dataclass(frozen=True)
@@ -48,72 +49,6 @@ class EvalJob:
     @property
     def key(self) -> tuple[str, int]:
         return self.sample.id, self.run
-
-
-def read_results(folder: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """Every well-formed line of ``folder/results.jsonl``; the latest line per (id, run) wins.
-
-    A line that is not JSON, or whose fields do not have the types ``run_eval`` writes (see
-    :func:`_well_formed`), is ignored like a line torn by a crash: its job runs again, and
-    reports never see it.
-    """
-    path = Path(folder) / RESULTS
-    if not path.is_file():
-        return []
-    latest: dict[tuple[str, int], dict[str, Any]] = {}
-    for line in path.read_text(encoding="utf-8").splitlines():
-        row, _ = parse_json(line)
-        if isinstance(row, dict) and _well_formed(row):
-            latest[(row["id"], row["run"])] = row
-    return list(latest.values())
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _well_formed(row: dict[str, Any]) -> bool:
-    """The fields of a result line have the types ``run_eval`` writes (reports rely on them)."""
-    views = row.get("views", [])
-    seconds = row.get("seconds", {})
-    tokens = row.get("tokens", {})
-    return (
-        isinstance(row.get("id"), str)
-        and _is_int(row.get("run"))
-        and isinstance(row.get("benchmark"), str)
-        and isinstance(row.get("category"), str)
-        and isinstance(row.get("correct"), bool)
-        and isinstance(row.get("status", ""), str)
-        and isinstance(row.get("options") or {}, dict)
-        and _is_int(row.get("renders", 0))
-        and isinstance(views, list)
-        and all(
-            isinstance(v, dict)
-            and _is_number(v.get("azimuth"))
-            and _is_number(v.get("elevation"))
-            and isinstance(v.get("mode"), str)
-            for v in views
-        )
-        and isinstance(seconds, dict)
-        and all(_is_number(v) for v in seconds.values())
-        and (
-            not tokens
-            or (
-                isinstance(tokens, dict)
-                and _is_int(tokens.get("prompt"))
-                and _is_int(tokens.get("completion"))
-            )
-        )
-    )
-
-
-def failures(rows: Sequence[dict[str, Any]]) -> Counter[str]:
-    """How many results failed, by status (``model_error``, ``error``)."""
-    return Counter(str(r.get("status")) for r in rows if r.get("status") in RETRIED)
 
 
 class _Appender:
@@ -128,8 +63,8 @@ class _Appender:
             with path.open("ab") as handle:
                 handle.write(b"\n")
 
-    def append(self, row: dict[str, Any]) -> None:
-        data = (json.dumps(row, ensure_ascii=False) + "\n").encode("utf-8")
+    def append(self, row: ResultRow) -> None:
+        data = (json.dumps(row.to_json(), ensure_ascii=False) + "\n").encode("utf-8")
         with self._lock, self._path.open("ab") as handle:
             handle.write(data)
             handle.flush()
@@ -143,10 +78,10 @@ def run_eval(
     *,
     runs: int = 1,
     concurrency: int = 8,
-    scene_for: Callable[[Sample, list[Any]], SceneSource],
+    scene_for: SceneFor | None = None,
     settings: dict[str, Any] | None = None,
-    on_result: Callable[[dict[str, Any]], None] | None = None,
-) -> list[dict[str, Any]]:
+    on_result: Callable[[ResultRow], None] | None = None,
+) -> list[ResultRow]:
     """Evaluate ``agent`` on every (sample, run) not yet in ``out/results.jsonl``.
 
     Args:
@@ -155,8 +90,9 @@ def run_eval(
         out: the run folder.
         runs: repetitions per sample (different sampling when the temperature is > 0).
         concurrency: episodes in flight at once (bounded).
-        scene_for: the scene of a sample, given its loaded input images (lazy
-            reconstruction through the cache, or a precomputed scene).
+        scene_for: the scene of a sample, given its loaded input images; default the agent's
+            own (:meth:`~think3d.agent.Think3DAgent.scene_for`: lazy reconstruction through
+            the cache with its reconstructor, or none when its policy never renders).
         settings: recorded in ``out/config.json`` (model, policy, ...).
         on_result: called with each new result line (progress bars).
 
@@ -175,17 +111,16 @@ def run_eval(
     folder.mkdir(parents=True, exist_ok=True)
     if settings is not None:
         atomic_write_bytes(folder / "config.json", (json.dumps(settings, indent=2) + "\n").encode())
-    done = {
-        (r["id"], int(r["run"])) for r in read_results(folder) if r.get("status") not in RETRIED
-    }
+    done = {row.key for row in read_results(folder) if not row.failed}
     jobs = [EvalJob(s, r) for r in range(runs) for s in samples if (s.id, r) not in done]
     appender = _Appender(folder / RESULTS)
-    written: list[dict[str, Any]] = []
+    written: list[ResultRow] = []
+    scene_of: SceneFor = scene_for or (lambda sample, images: agent.scene_for(images))
 
-    def work(job: EvalJob) -> dict[str, Any]:
+    def work(job: EvalJob) -> ResultRow:
         started = time.perf_counter()
         try:
-            row = _run_job(job, agent, folder, scene_for)
+            row = _run_job(job, agent, folder, scene_of)
         except Exception as exc:  # whatever it was, this sample fails and the others go on
             logger.warning(
                 "%s run %d failed: %s: %s",
@@ -200,7 +135,7 @@ def run_eval(
         return row
 
     with ThreadPoolExecutor(max_workers=max(1, concurrency)) as pool:
-        pending: set[Future[dict[str, Any]]] = set()
+        pending: set[Future[ResultRow]] = set()
         queue: Iterator[EvalJob] = iter(jobs)
         try:
             for job in queue:
@@ -218,21 +153,14 @@ def run_eval(
     return written
 
 
-def _report(
-    future: Future[dict[str, Any]], on_result: Callable[[dict[str, Any]], None] | None
-) -> dict[str, Any]:
+def _report(future: Future[ResultRow], on_result: Callable[[ResultRow], None] | None) -> ResultRow:
     row = future.result()
     if on_result is not None:
         on_result(row)
     return row
 
 
-def _run_job(
-    job: EvalJob,
-    agent: Think3DAgent,
-    folder: Path,
-    scene_for: Callable[[Sample, list[Any]], SceneSource],
-) -> dict[str, Any]:
+def _run_job(job: EvalJob, agent: Think3DAgent, folder: Path, scene_for: SceneFor) -> ResultRow:
     sample = job.sample
     started = time.perf_counter()
     try:
@@ -243,6 +171,7 @@ def _run_job(
             options=sample.options,
             id=sample.id,
             options_in_question=sample.options_in_question,
+            benchmark=sample.benchmark or None,
         )
         episode = agent.run(task, scene_for(sample, images))
     except Think3DError as exc:  # data or reconstruction problems: recorded, counted wrong
@@ -251,61 +180,51 @@ def _run_job(
     # Named from the id, never by it: ids come from data sets (``../x``, ``a/b`` vs ``a_b``).
     trajectory = folder / "trajectories" / f"{safe_name(sample.id)}__run{job.run}"
     episode.save(trajectory)
-    return {
-        **_base_fields(job, agent),
-        **_episode_fields(episode, sample),
-        "trajectory": str(trajectory.relative_to(folder)),
-    }
+    return _episode_row(job, agent, episode, str(trajectory.relative_to(folder)))
 
 
-def _base_fields(job: EvalJob, agent: Think3DAgent) -> dict[str, Any]:
+def _failed_row(job: EvalJob, agent: Think3DAgent, error: str, started: float) -> ResultRow:
     sample = job.sample
-    return {
-        "id": sample.id,
-        "run": job.run,
-        "benchmark": sample.benchmark,
-        "category": sample.category,
-        "answer": sample.answer,
-        "options": sample.options,
-        "policy": agent.policy.name,
-        "model": agent.model.model_id,
-    }
-
-
-def _failed_row(job: EvalJob, agent: Think3DAgent, error: str, started: float) -> dict[str, Any]:
-    return {
-        **_base_fields(job, agent),
-        "status": "error",
-        "error": error,
-        "output": "",
-        "prediction": None,
-        "method": "none",
-        "correct": False,
-        "seconds": {"total": time.perf_counter() - started},
-    }
-
-
-def _episode_fields(episode: Episode, sample: Sample) -> dict[str, Any]:
-    scored = score_answer(
-        episode.final_text, sample.answer, sample.benchmark, sample.options or episode.task.letters
+    return ResultRow(
+        id=sample.id,
+        run=job.run,
+        benchmark=sample.benchmark,
+        category=sample.category,
+        answer=sample.answer,
+        options=sample.options,
+        policy=agent.policy.name,
+        model=agent.model.model_id,
+        status="error",
+        error=error,
+        correct=False,
+        seconds={"total": time.perf_counter() - started},
     )
-    views = [r.args.to_json() for r in episode.renders if r.args is not None]
-    return {
-        "status": episode.status,
-        "error": episode.error,
-        "output": episode.final_text,
-        "prediction": scored.prediction,
-        "method": scored.method,
-        "correct": scored.correct and episode.status != "model_error",
-        "views": views,
-        "renders": len(views),
-        "invalid_calls": sum(
+
+
+def _episode_row(job: EvalJob, agent: Think3DAgent, episode: Episode, trajectory: str) -> ResultRow:
+    sample = job.sample
+    answer = episode.answer  # read once, by the loop: the trajectory and the row agree
+    return ResultRow(
+        id=sample.id,
+        run=job.run,
+        benchmark=sample.benchmark,
+        category=sample.category,
+        answer=sample.answer,
+        options=sample.options,
+        policy=agent.policy.name,
+        model=agent.model.model_id,
+        status=episode.status,
+        error=episode.error,
+        output=episode.final_text,
+        prediction=None if answer is None else answer.choice,
+        method="none" if answer is None else answer.method,
+        correct=is_correct(answer, sample.answer) and episode.status != "model_error",
+        views=tuple(r.args for r in episode.renders if r.args is not None),
+        invalid_calls=sum(
             1 for s in episode.steps if isinstance(s, ObservationStep) and s.error is not None
         ),
-        "tokens": {
-            "prompt": episode.usage.prompt_tokens,
-            "completion": episode.usage.completion_tokens,
-        },
-        "seconds": episode.seconds,
-        "reconstruction": episode.reconstruction,
-    }
+        usage=episode.usage,
+        seconds=dict(episode.seconds),
+        reconstruction=dict(episode.reconstruction),
+        trajectory=trajectory,
+    )

@@ -5,17 +5,9 @@ Unparsed answers are wrong and counted. Every prediction records *how* it was re
 
 * ``tag`` / ``tag_multiple``: ours, strict: the letter inside ``<answer>…</answer>`` (the format
   Think3D asks for; :func:`think3d.answers.parse_choice`).
-* ``official``: the benchmark's own extractor, applied to the whole reply, with its quirks:
-
-  - MindCube (``extract_answer`` of the MindCube repository's evaluation code): the *last*
-    case-sensitive ``([A-E])\.`` anywhere (no word boundary, so "next to the DVD. My answer is
-    B" reads D and "the answer is b." reads nothing), then its ``<Answer>``-section patterns,
-    its priority patterns and its line-by-line fallbacks, in that order;
-  - BLINK: an exact ``A``/``(A)`` reply, else the single ``(X)`` option token among the
-    whitespace-separated words of the last paragraph, then of the whole reply;
-  - VSI-Bench (``fuzzy_matching`` + ``exact_match`` of its lmms-eval task): the reply split on
-    single spaces, the first piece with trailing periods stripped and then whitespace, equal to
-    the answer ignoring case (so "(B)", "**B**" and "B\nThe chair…" read nothing).
+* ``official``: the benchmark's own extractor, applied to the whole reply, with its quirks
+  (:mod:`think3d.extractors`: MindCube's case-sensitive cascade, BLINK's option-token rule,
+  VSI-Bench's first word).
 
 * ``lenient_<rule>``: ours, the documented fallbacks of :func:`~think3d.answers.parse_choice`
   (``bare``, ``phrase``, ``option_token``, ``option_text``). BLINK's official last resort asks an
@@ -39,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from think3d._json import parse_json
-from think3d.answers import parse_choice
+from think3d.answers import ParsedChoice, read_answer
 from think3d.errors import InvalidInputError
 from think3d.limits import echo
 
@@ -47,14 +39,11 @@ __all__ = [
     "BLINK_CHANCE_ALWAYS_B",
     "ScoredAnswer",
     "accuracy",
-    "blink_extract",
-    "extract_answer",
+    "is_correct",
     "mean_relative_accuracy",
     "mean_std",
-    "mindcube_extract",
     "normalize_options",
     "score_answer",
-    "vsi_extract",
 ]
 
 BLINK_CHANCE_ALWAYS_B = 74 / 133  # 55.64 %: answering (B) everywhere on the val split
@@ -65,104 +54,6 @@ class ScoredAnswer:
     prediction: str | None
     method: str
     correct: bool
-
-
-# MindCube's official cascade, pattern for pattern (its order is its behaviour).
-_MC_SIMPLE = re.compile(r"([A-E])\.")
-_MC_ANSWER_SECTION = re.compile(r"<Answer>(.*?)(?:<|$)", re.DOTALL)
-_MC_SECTION_PATTERNS = [
-    re.compile(p)
-    for p in (
-        r"[Mm]y answer is ([A-E])",
-        r"[Mm]y answer is ([A-E])\.",
-        r"[Tt]he answer is ([A-E])",
-        r"(?:Answer: )?([A-E])\.",
-        r"\b([A-E])\b",
-    )
-]
-_MC_PRIORITY_PATTERNS = [
-    re.compile(p)
-    for p in (
-        r"(?:Answer: )?([A-E])\. [A-Za-z0-9 \-\(\)\'\",]+(?=(?:\n|$|\.|\"))",
-        r"(?:Answer: )?([A-E])\. [A-Za-z0-9 \-\(\)\'\"]+",
-        r"(?:^|\n)(?:Answer: )?([A-E])(?:\.|$|\s)",
-        r"[\*\"]([A-E])[\*\"]",
-        r"\bAnswer:?\s*([A-E])\b",
-        r"[Mm]y answer is ([A-E])",
-        r"[Mm]y answer is ([A-E])\.",
-        r"answer is ([A-E])",
-    )
-]
-_MC_LINE_FULL = re.compile(r"([A-E])\. [A-Za-z0-9 \-\(\)\'\",]+")
-_MC_LINE_LETTER = re.compile(r"\b([A-E])\b")
-
-
-def mindcube_extract(text: str, letters: Sequence[str] = "ABCDE") -> str | None:
-    """MindCube's official extractor (``letters`` is unused: the official code reads A–E).
-
-    Examples:
-        >>> mindcube_extract("next to the DVD. My answer is B")
-        'D'
-        >>> mindcube_extract("the answer is b.") is None
-        True
-    """
-    del letters  # the official rule knows only A-E
-    if not text:
-        return None
-    simple = _MC_SIMPLE.findall(text)
-    if simple:
-        return simple[-1]
-    section = _MC_ANSWER_SECTION.search(text)
-    if section:
-        for pattern in _MC_SECTION_PATTERNS:
-            found = pattern.findall(section.group(1))
-            if found:
-                return found[-1]
-    for pattern in _MC_PRIORITY_PATTERNS:
-        found = pattern.findall(text)
-        if found:
-            return found[-1]
-    lines = text.split("\n")
-    full = [match.group(1) for line in lines if (match := _MC_LINE_FULL.search(line))]
-    if full:
-        return full[-1]
-    for line in reversed(lines):
-        match = _MC_LINE_LETTER.search(line)
-        if match:
-            return match.group(1)
-    return None
-
-
-def blink_extract(text: str, letters: Sequence[str]) -> str | None:
-    stripped = text.strip()
-    exact = re.fullmatch(r"\(?([A-Z])\)?", stripped)
-    if exact and exact.group(1) in letters:
-        return exact.group(1)
-    paragraphs = [p for p in re.split(r"\n\s*\n", stripped) if p.strip()]
-    for chunk in ([paragraphs[-1]] if paragraphs else []) + [stripped]:
-        tokens = {t[1] for t in chunk.split() if re.fullmatch(r"\([A-Z]\)[.,:;]?", t)}
-        tokens &= set(letters)
-        if len(tokens) == 1:
-            return tokens.pop()
-    return None
-
-
-def vsi_extract(text: str, letters: Sequence[str]) -> str | None:
-    """VSI-Bench's official reading: ``text.split(' ')[0].rstrip('.').strip()``, matched to an
-    option letter ignoring case (its ``exact_match`` lowercases both sides).
-
-    Examples:
-        >>> vsi_extract("B. The chair", "ABCD")
-        'B'
-        >>> vsi_extract("**B**", "ABCD") is None
-        True
-    """
-    word = text.split(" ")[0].rstrip(".").strip()
-    matches = [letter for letter in letters if letter.lower() == word.lower()]
-    return matches[0] if matches else None
-
-
-_OFFICIAL = {"mindcube": mindcube_extract, "blink": blink_extract, "vsibench": vsi_extract}
 
 
 def normalize_options(value: object) -> dict[str, str]:
@@ -217,41 +108,6 @@ def normalize_options(value: object) -> dict[str, str]:
     )
 
 
-def extract_answer(
-    text: str | None,
-    benchmark: str,
-    options: Mapping[str, str] | Sequence[str],
-    *,
-    tag_first: bool = True,
-    lenient: bool | None = None,
-) -> tuple[str | None, str]:
-    """The predicted letter and how it was found (see the module docstring).
-
-    Args:
-        text: the model's reply.
-        benchmark: ``mindcube``, ``blink`` or ``vsibench``.
-        options: letter → text, or the letters.
-        tag_first: read a strict ``<answer>`` tag before the official extractor (``False``:
-            the official extractor alone, exactly as the benchmark's code scores).
-        lenient: after the official extractor, try our lenient fallbacks (``lenient_*``);
-            default on for BLINK only (in place of its official LLM step).
-    """
-    if benchmark not in _OFFICIAL:
-        raise InvalidInputError(f"benchmark: {echo(benchmark)}; use one of {', '.join(_OFFICIAL)}")
-    text = text or ""
-    letters = [k.upper() for k in options] or list("ABCDEF")
-    parsed = parse_choice(text, options if options else letters)
-    if tag_first and parsed.method in ("tag", "tag_multiple") and parsed.choice is not None:
-        return parsed.choice, parsed.method
-    official = _OFFICIAL[benchmark](text, letters)
-    if official is not None:
-        return official, "official"
-    use_lenient = benchmark == "blink" if lenient is None else lenient
-    if use_lenient and parsed.choice is not None and parsed.method not in ("tag", "tag_multiple"):
-        return parsed.choice, f"lenient_{parsed.method}"
-    return None, "none"
-
-
 def score_answer(
     text: str | None,
     answer: str,
@@ -261,11 +117,16 @@ def score_answer(
     tag_first: bool = True,
     lenient: bool | None = None,
 ) -> ScoredAnswer:
-    prediction, method = extract_answer(
-        text, benchmark, options, tag_first=tag_first, lenient=lenient
-    )
+    """Read ``text`` as :func:`~think3d.answers.read_answer` does for ``benchmark`` and compare
+    it with the ground truth ``answer`` (what ``think3d score`` does to outputs from anywhere)."""
+    parsed = read_answer(text, options, benchmark, tag_first=tag_first, lenient=lenient)
+    return ScoredAnswer(parsed.choice, parsed.method, is_correct(parsed, answer))
+
+
+def is_correct(parsed: ParsedChoice | None, answer: str) -> bool:
+    """The letter read equals the ground truth (written ``B``, ``(B)`` or ``B.``)."""
     truth = answer.strip().strip("().").upper()
-    return ScoredAnswer(prediction, method, prediction is not None and prediction == truth)
+    return parsed is not None and parsed.choice is not None and parsed.choice == truth
 
 
 def mean_relative_accuracy(prediction: float | None, truth: float) -> float:

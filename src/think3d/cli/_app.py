@@ -4,9 +4,8 @@ the helpers that turn options into think3d objects."""
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
 from rich.console import Console
@@ -24,7 +23,18 @@ from think3d.limits import MAX_VIDEO_FRAMES
 from think3d.threads import default_threads, limit_threads
 
 if TYPE_CHECKING:
+    from think3d.agent.build import AgentSettings
     from think3d.geometry import ViewMode, ViewOptions
+    from think3d.recon.base import BackendOptions
+
+# Literal aliases, written here rather than imported: typer needs them at import time, and
+# importing think3d.agent would load numpy for `think3d --help`. test_cli checks they equal
+# the library's.
+PolicyName = Literal["think3d", "no-tools", "self-refine", "fixed", "random"]
+ViewsName = Literal["ours", "paper"]
+ProtocolName = Literal["native", "text"]
+Ablation = Literal["table3-row1", "table3-row2", "table3-row3", "table3-row4"]
+Dtype = Literal["auto", "fp32", "bf16"]
 
 app = typer.Typer(
     name="think3d",
@@ -36,12 +46,14 @@ app = typer.Typer(
 console = Console(stderr=True)
 output = Console()
 
-# The paper's reconstructor is Pi3 (what every reproduction command uses); THINK3D_BACKEND=da3
-# makes the Apache-2.0, CPU-sized Depth Anything 3 the default instead.
-DEFAULT_BACKEND = os.environ.get("THINK3D_BACKEND", "pi3")
-
+# No default value here: ``None`` is recon.default_backend(), read when the command runs, so
+# that THINK3D_BACKEND sets the default of every command (and of the MCP tool) alike.
 BackendOption = Annotated[
-    str, typer.Option(help="Reconstruction backend: pi3 (the paper's), da3 (CPU-fast) or colmap.")
+    str | None,
+    typer.Option(
+        help="Reconstruction backend: pi3 (the paper's), da3 (CPU-fast) or colmap "
+        "[default: $THINK3D_BACKEND, else pi3]."
+    ),
 ]
 PresetOption = Annotated[str, typer.Option(help="da3: small (34 M) or base (135 M).")]
 WeightsOption = Annotated[
@@ -51,6 +63,27 @@ DeviceOption = Annotated[str, typer.Option(help="Reconstruction device: auto, cp
 FramesOption = Annotated[
     int, typer.Option(min=1, max=MAX_VIDEO_FRAMES, help="Frames to sample from --video.")
 ]
+
+# The agent's options, shared by ask, eval and serve; Literal types give typer its choices.
+PolicyOption = Annotated[
+    PolicyName,
+    typer.Option(help="think3d (the tool), or a baseline: no-tools, self-refine, fixed, random."),
+]
+ViewsOption = Annotated[
+    ViewsName, typer.Option(help="'ours' or 'paper' (Eq. 3 about the mean, no back-off; Eq. 4).")
+]
+ProtocolOption = Annotated[
+    ProtocolName | None,
+    typer.Option(help="'native' tool calls or 'text' <tool_call> tags [default: the model's]."),
+]
+AblationOption = Annotated[
+    Ablation | None,
+    typer.Option(help="A Table 3 row: table3-row1 (3D rec. only) ... table3-row4 (all)."),
+]
+ApiKeyOption = Annotated[
+    str | None, typer.Option(help="API key (else OPENAI_API_KEY / GEMINI_API_KEY).")
+]
+TimeoutOption = Annotated[float, typer.Option(help="Seconds per model request.")]
 
 SceneArgument = Annotated[Path, typer.Argument(help="A scene .npz (see `think3d demo-scene`).")]
 
@@ -84,33 +117,45 @@ def _check_inputs(images: list[Path] | None, video: Path | None) -> None:
         raise Think3DError("pass either IMAGES... or --video FILE (with --frames N)")
 
 
-def _load_inputs(images: list[Path] | None, video: Path | None, frames: int) -> list:
-    """The input images as RGB arrays: the given files, or frames sampled from the video."""
-    from think3d.images import load_images, sample_video_frames
-
-    return sample_video_frames(video, frames) if video else load_images(images or [])
+def _model_name(spec: str) -> str:
+    """A model spec's model name, for progress lines (no backend prefix, no server URL)."""
+    return spec.partition(":")[2].partition("@")[0] or spec
 
 
-def _reconstructor(
-    backend: str, weights: Path | None, device: str, preset: str = "small", dtype: str = "auto"
-):
-    """A reconstruction backend from the command-line options."""
-    from think3d.recon import create_backend
+def _backend_options(
+    backend: str | None,
+    weights: Path | None,
+    device: str,
+    preset: str = "small",
+    dtype: Dtype = "auto",
+) -> BackendOptions:
+    """The reconstruction options of a command line (threads: the CLI's ``--threads``)."""
+    from think3d.recon.base import BackendOptions, default_backend
     from think3d.threads import current_threads
 
-    options: dict[str, object] = {"threads": current_threads()}
-    if backend in ("pi3", "da3"):
-        options |= {"weights": weights, "device": device}
-        if dtype != "auto":
-            import torch
+    return BackendOptions(
+        name=backend or default_backend(),
+        preset=preset,
+        weights=weights,
+        device=device,
+        dtype=dtype,
+        threads=current_threads(),
+    )
 
-            precisions = {"fp32": torch.float32, "bf16": torch.bfloat16}
-            if dtype not in precisions:
-                raise Think3DError(f"--dtype: {dtype!r}; use fp32 or bf16")
-            options["dtype"] = precisions[dtype]
-    if backend == "da3":
-        options["preset"] = preset
-    return create_backend(backend, **options)
+
+def _agent_settings(
+    model: str, *, timeout: float, backend: BackendOptions | None, **options: Any
+) -> AgentSettings:
+    """The agent of a command line; the numbers typer cannot bound are checked by flag name."""
+    from think3d.agent.build import AgentSettings
+
+    if not model:
+        raise Think3DError(
+            "--model is required, e.g. --model openai:gpt-4.1 or "
+            "--model openai:Qwen/Qwen3-VL-4B-Instruct@http://localhost:8000/v1"
+        )
+    _check_finite(positive=True, timeout=timeout)
+    return AgentSettings(model=model, timeout=timeout, backend=backend, **options)
 
 
 def _view_options(views: str, zoom: float, back_off: bool, fov: float) -> ViewOptions:

@@ -9,17 +9,20 @@ from typing import Annotated
 import typer
 
 from think3d.cli._app import (
-    DEFAULT_BACKEND,
+    ApiKeyOption,
     BackendOption,
     DeviceOption,
     FramesOption,
+    PolicyOption,
     PresetOption,
+    ProtocolOption,
+    TimeoutOption,
+    ViewsOption,
     WeightsOption,
-    _check_finite,
+    _agent_settings,
+    _backend_options,
     _check_inputs,
-    _load_inputs,
-    _reconstructor,
-    _tool,
+    _model_name,
     app,
     console,
     output,
@@ -39,75 +42,53 @@ def ask(
     model: Annotated[
         str, typer.Option(help="openai:MODEL[@URL], gemini:MODEL or hf:REPO (see README).")
     ] = "",
-    api_key: Annotated[
-        str | None, typer.Option(help="API key (else OPENAI_API_KEY / GEMINI_API_KEY).")
-    ] = None,
+    api_key: ApiKeyOption = None,
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
     frames: FramesOption = 7,
     scene: Annotated[
         Path | None, typer.Option(help="A precomputed scene (think3d reconstruct) to explore.")
     ] = None,
     max_renders: Annotated[int, typer.Option(min=0, max=64, help="Render budget K.")] = 3,
-    policy: Annotated[
-        str, typer.Option(help="think3d, no-tools, self-refine, fixed or random.")
-    ] = "think3d",
-    views: Annotated[
-        str, typer.Option(help="'ours' or 'paper' (Eq. 3 about the mean, no back-off; Eq. 4).")
-    ] = "ours",
-    protocol: Annotated[
-        str | None, typer.Option(help="'native' tool calls or 'text' <tool_call> tags.")
-    ] = None,
-    backend: BackendOption = DEFAULT_BACKEND,
+    policy: PolicyOption = "think3d",
+    views: ViewsOption = "ours",
+    protocol: ProtocolOption = None,
+    backend: BackendOption = None,
     preset: PresetOption = "small",
     weights: WeightsOption = None,
     device: DeviceOption = "auto",
-    timeout: Annotated[float, typer.Option(help="Seconds per model request.")] = 120.0,
+    timeout: TimeoutOption = 120.0,
     out: Annotated[Path | None, typer.Option(help="Folder for the trajectory.")] = None,
 ) -> None:
     """Ask a question about images; the model may explore the reconstructed scene."""
-    from think3d.agent import Policy, SceneSource, Task, Think3DAgent
-    from think3d.models.spec import create_model, parse_model_spec
+    from think3d.agent.build import ask_question
+    from think3d.scene import load_scene
+    from think3d.viz.trajectory_page import write_trajectory_page
 
-    if not model:
-        raise Think3DError(
-            "--model is required, e.g. --model openai:gpt-4.1 or "
-            "--model openai:Qwen/Qwen3-VL-4B-Instruct@http://localhost:8000/v1"
-        )
+    settings = _agent_settings(
+        model,
+        api_key=api_key,
+        timeout=timeout,
+        policy=policy,
+        protocol=protocol,
+        max_renders=max_renders,
+        view_preset=views,
+        backend=_backend_options(backend, weights, device, preset),
+    )
     if not question:
         raise Think3DError("--question is required")
     _check_inputs(images, video)
-    spec = parse_model_spec(model)
-    _check_finite(positive=True, timeout=timeout)
-    chat = create_model(spec, api_key=api_key, timeout=timeout)  # fails now without a key
-    chosen = Policy(policy)  # type: ignore[arg-type]
-    inputs = _load_inputs(images, video, frames)
-    options = {chr(ord("A") + k): text for k, text in enumerate(option or [])}
-    task = Task.from_images(inputs, question, options)
-    if scene is not None:
-        from think3d.scene import load_scene
-
-        loaded = load_scene(scene)
-        if loaded.num_cameras != len(inputs):
-            raise Think3DError(
-                f"--scene has {loaded.num_cameras} cameras but {len(inputs)} "
-                "images were given; they must match one to one"
-            )
-        source = SceneSource.fixed(loaded)
-    else:
-        source = SceneSource.lazy(inputs, _reconstructor(backend, weights, device, preset))
-    agent = Think3DAgent(
-        chat,
-        protocol=protocol or spec.default_protocol,  # type: ignore[arg-type]
-        max_renders=max_renders,
-        policy=chosen,
-        tool=_tool(None, views),
-    )
-    with console.status(f"asking {spec.model}"):
-        episode = agent.run(task, source)
+    with console.status(f"asking {_model_name(model)}"):
+        episode = ask_question(
+            settings,
+            question,
+            option or [],
+            images=images or [],
+            video=video,
+            frames=frames,
+            scene=load_scene(scene) if scene is not None else None,
+        )
     folder = out or Path("runs") / "ask" / time.strftime("%Y%m%d-%H%M%S")
     episode.save(folder)
-    from think3d.viz.trajectory_page import write_trajectory_page
-
     page = write_trajectory_page(folder)
     choice = episode.answer.choice if episode.answer else None
     output.print(

@@ -7,18 +7,23 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from think3d.cli._app import (
-    DEFAULT_BACKEND,
+    AblationOption,
+    ApiKeyOption,
     BackendOption,
     DeviceOption,
+    PolicyOption,
     PresetOption,
+    ProtocolOption,
+    TimeoutOption,
+    ViewsOption,
     WeightsOption,
+    _agent_settings,
+    _backend_options,
     _check_finite,
+    _model_name,
     _progress,
-    _reconstructor,
-    _tool,
     app,
     output,
 )
@@ -28,7 +33,7 @@ from think3d.errors import Think3DError
 @app.command()
 def score(
     predictions: Annotated[
-        Path, typer.Argument(help="JSONL: id, output [, answer, options, category].")
+        Path, typer.Argument(help="JSONL: id, output [, answer, options, category, run].")
     ],
     benchmark: Annotated[str, typer.Option(help="blink, mindcube or vsibench.")],
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files (for answers).")] = None,
@@ -46,90 +51,20 @@ def score(
         ),
     ] = None,
 ) -> None:
-    """Re-score model outputs produced anywhere, without running a model."""
-    from collections import Counter
-
-    from think3d._json import read_jsonl
-    from think3d.bench.datasets import BENCHMARKS
-    from think3d.bench.scoring import accuracy, normalize_options, score_answer
-
-    if benchmark not in BENCHMARKS:
-        raise Think3DError(f"--benchmark: {benchmark!r}; use one of {', '.join(BENCHMARKS)}")
-    rows = read_jsonl(predictions)
-    known: dict = {}
-    if any("answer" not in row for row in rows):
-        from think3d.bench.datasets import load_benchmark
-
-        known = {
-            s.id: s
-            for s in load_benchmark(
-                benchmark,
-                "all" if benchmark == "vsibench" else "tiny" if benchmark == "mindcube" else "val",
-                data_dir,
-            )
-        }
-    scored_rows = []
-    for number, row in enumerate(rows, start=1):
-        where = f"{predictions}:{number}"
-        sample_id = row.get("id")
-        sample = known.get(sample_id) if isinstance(sample_id, str | int) else None
-        answer = row.get("answer") or (sample.answer if sample else None)
-        if answer is None:
-            raise Think3DError(f"{where}: no answer in the file or the data set")
-        output_text = row.get("output")
-        category = row.get("category") or (sample.category if sample else "all")
-        for name, value in (("answer", answer), ("output", output_text), ("category", category)):
-            if value is not None and not isinstance(value, str | int | float):
-                raise Think3DError(f"{where}: {name} must be text, got {type(value).__name__}")
-        try:
-            options = normalize_options(row.get("options")) or (sample.options if sample else {})
-        except Think3DError as exc:
-            raise Think3DError(f"{where}: {exc}") from None
-        result = score_answer(
-            str(output_text or ""),
-            str(answer).strip("() "),
-            benchmark,
-            options,
-            tag_first=not official_only,
-            lenient=lenient,
-        )
-        scored_rows.append(
-            {
-                **row,
-                "answer": str(answer).strip("() ").upper(),
-                "category": str(category),
-                "prediction": result.prediction,
-                "method": result.method,
-                "correct": result.correct,
-            }
-        )
-    target = output_path or predictions.with_suffix(".scored.jsonl")
+    """Re-score model outputs produced anywhere, without running a model; the table is the
+    report's (each benchmark's own aggregation)."""
     from think3d._io import atomic_write_bytes
+    from think3d.bench.evaluate import rescore
 
-    atomic_write_bytes(target, "".join(json.dumps(r) + "\n" for r in scored_rows).encode())
-    table = Table(title=f"{benchmark}: {len(scored_rows)} outputs")
-    for column in ("category", "n", "accuracy %", "unparsed"):
-        table.add_column(column)
-    categories = sorted({r["category"] for r in scored_rows})
-    for category in [*categories, "overall"]:
-        group = [r for r in scored_rows if category in ("overall", r["category"])]
-        table.add_row(
-            category,
-            str(len(group)),
-            f"{accuracy(r['correct'] for r in group):.2f}",
-            str(sum(r["method"] == "none" for r in group)),
-        )
-    output.print(table)
-    methods = Counter(r["method"] for r in scored_rows)
-    output.print(
-        "read by: " + ", ".join(f"{method} {count}" for method, count in sorted(methods.items()))
+    scored = rescore(
+        predictions, benchmark, data_dir=data_dir, official_only=official_only, lenient=lenient
     )
-    if benchmark == "blink":
-        from think3d.bench.scoring import BLINK_CHANCE_ALWAYS_B
-
-        output.print(
-            f"chance: always (B) scores {100 * BLINK_CHANCE_ALWAYS_B:.2f} % on BLINK Multi-view val"
-        )
+    target = output_path or predictions.with_suffix(".scored.jsonl")
+    atomic_write_bytes(target, "".join(json.dumps(r) + "\n" for r in scored.lines).encode())
+    output.print(f"{benchmark}: {len(scored.rows)} outputs\n")
+    output.print(scored.table.markdown(decimals=2))
+    methods = sorted(scored.methods.items())
+    output.print("read by: " + ", ".join(f"{method} {count}" for method, count in methods))
     output.print(f"[green]wrote[/] {target}")
 
 
@@ -142,34 +77,27 @@ def evaluate(
         str,
         typer.Option(help="mindcube: tiny (MindCube-1K) | sample-40; blink: val; vsibench: tiny."),
     ] = "tiny",
-    policy: Annotated[
-        str, typer.Option(help="think3d, no-tools, self-refine, fixed, random.")
-    ] = "think3d",
+    policy: PolicyOption = "think3d",
     runs: Annotated[int, typer.Option(min=1, help="Runs per sample.")] = 1,
     temperature: Annotated[float, typer.Option(help="Sampling temperature.")] = 0.0,
     concurrency: Annotated[int, typer.Option(min=1, max=1024, help="Episodes in flight.")] = 8,
-    ablation: Annotated[
-        str | None,
-        typer.Option(help="A Table 3 row: table3-row1 (3D rec. only) ... table3-row4 (all)."),
-    ] = None,
-    views: Annotated[
-        str, typer.Option(help="'ours' or 'paper' (Eq. 3 about the mean, no back-off; Eq. 4).")
-    ] = "ours",
+    ablation: AblationOption = None,
+    views: ViewsOption = "ours",
     max_renders: Annotated[
         int,
         typer.Option(
             min=0, max=64, help="Render budget K (paper: 3; 2 for GPT-4.1/Gemini on VSI/BLINK)."
         ),
     ] = 3,
-    protocol: Annotated[str | None, typer.Option(help="native or text.")] = None,
+    protocol: ProtocolOption = None,
     limit: Annotated[int | None, typer.Option(min=0, help="Only the first N samples.")] = None,
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
-    backend: BackendOption = DEFAULT_BACKEND,
+    backend: BackendOption = None,
     preset: PresetOption = "small",
     weights: WeightsOption = None,
     device: DeviceOption = "auto",
-    api_key: Annotated[str | None, typer.Option(help="API key.")] = None,
-    timeout: Annotated[float, typer.Option(help="Seconds per model request.")] = 120.0,
+    api_key: ApiKeyOption = None,
+    timeout: TimeoutOption = 120.0,
     price_in: Annotated[
         float, typer.Option(help="USD per 1M prompt tokens, for the cost estimate.")
     ] = 0.0,
@@ -178,86 +106,56 @@ def evaluate(
     ] = 0.0,
 ) -> None:
     """Evaluate a model on a benchmark: concurrent, resumable, every trajectory saved."""
-    from think3d.agent import Policy, SceneSource, Think3DAgent
-    from think3d.bench.datasets import load_benchmark
-    from think3d.bench.runner import RETRIED, failures, read_results, run_eval
-    from think3d.models.spec import create_model, parse_model_spec
+    from think3d.bench.evaluate import EvalSettings
+    from think3d.bench.evaluate import evaluate as run_evaluation
+    from think3d.bench.results import ResultRow
 
     _check_finite(temperature=temperature, price_in=price_in, price_out=price_out)
-    _check_finite(positive=True, timeout=timeout)
-    spec = parse_model_spec(model)
-    chat = create_model(spec, api_key=api_key, timeout=timeout, temperature=temperature)
-    tool = _tool(ablation, views)
-    agent = Think3DAgent(
-        chat,
-        protocol=protocol or spec.default_protocol,  # type: ignore[arg-type]
-        max_renders=max_renders,
-        policy=Policy(policy),
-        tool=tool,
-    )  # type: ignore[arg-type]
-    samples = load_benchmark(benchmark, subset, data_dir)[:limit]
-    reconstructor = (
-        None
-        if policy in ("no-tools", "self-refine")
-        else _reconstructor(backend, weights, device, preset)
+    settings = EvalSettings(
+        benchmark=benchmark,
+        subset=subset,
+        runs=runs,
+        concurrency=concurrency,
+        limit=limit,
+        data_dir=data_dir,
+        agent=_agent_settings(
+            model,
+            api_key=api_key,
+            timeout=timeout,
+            temperature=temperature,
+            policy=policy,
+            protocol=protocol,
+            max_renders=max_renders,
+            view_preset=views,
+            ablation=ablation,
+            backend=_backend_options(backend, weights, device, preset),
+        ),
     )
-
-    def scene_for(sample, images):
-        return SceneSource.lazy(images, reconstructor or backend)
-
-    settings = {
-        "benchmark": benchmark,
-        "subset": subset,
-        "model": chat.model_id,
-        "policy": policy,
-        "runs": runs,
-        "temperature": temperature,
-        "ablation": ablation,
-        "views": views,
-        "max_renders": max_renders,
-        "protocol": agent.protocol,
-        "samples": [s.id for s in samples],
-    }
+    title = f"{benchmark} · {_model_name(model)}"
     with _progress() as progress:
-        task = progress.add_task(f"{benchmark} · {spec.model}", total=len(samples) * runs)
-        tokens = {"n": 0}
+        bar = progress.add_task(title, total=None)
+        spent = {"tokens": 0, "usd": 0.0}
 
-        cost = {"usd": 0.0}
+        def on_start(total: int, done: int) -> None:
+            progress.update(bar, total=total, completed=done)
 
-        def on_result(row):
-            used = row.get("tokens") or {}
-            tokens["n"] += sum(used.values())
-            cost["usd"] += (
-                used.get("prompt", 0) * price_in + used.get("completion", 0) * price_out
+        def on_result(row: ResultRow) -> None:
+            spent["tokens"] += row.usage.total_tokens
+            spent["usd"] += (
+                row.usage.prompt_tokens * price_in + row.usage.completion_tokens * price_out
             ) / 1e6
-            spent = f" · ${cost['usd']:.2f}" if price_in or price_out else ""
-            progress.advance(task)
-            progress.update(
-                task, description=f"{benchmark} · {spec.model} · {tokens['n']:,} tokens{spent}"
-            )
+            cost = f" · ${spent['usd']:.2f}" if price_in or price_out else ""
+            progress.advance(bar)
+            progress.update(bar, description=f"{title} · {spent['tokens']:,} tokens{cost}")
 
-        progress.update(
-            task, completed=len([r for r in read_results(out) if r.get("status") not in RETRIED])
-        )
-        run_eval(
-            samples,
-            agent,
-            out,
-            runs=runs,
-            concurrency=concurrency,
-            scene_for=scene_for,
-            settings=settings,
-            on_result=on_result,
-        )
-    wanted = {(s.id, r) for s in samples for r in range(runs)}
-    rows = [r for r in read_results(out) if (r["id"], int(r["run"])) in wanted]
-    correct = sum(bool(r.get("correct")) for r in rows)
+        outcome = run_evaluation(settings, out, on_start=on_start, on_result=on_result)
+    rows = outcome.rows
     output.print(
-        f"{len(rows)} results in {out / 'results.jsonl'}: {correct} correct "
-        f"({100 * correct / max(1, len(rows)):.1f} %); `think3d report {out}` for "
+        f"{len(rows)} results in {out / 'results.jsonl'}: {outcome.correct} correct "
+        f"({100 * outcome.correct / max(1, len(rows)):.1f} %); `think3d report {out}` for "
         "tables"
     )
-    failed = failures(rows)
+    failed = outcome.failures
     if failed:
         counts = ", ".join(f"{status} {count}" for status, count in sorted(failed.items()))
         raise Think3DError(

@@ -9,16 +9,15 @@ import typer
 from rich.table import Table
 
 from think3d.cli._app import (
-    DEFAULT_BACKEND,
     BackendOption,
     DeviceOption,
+    Dtype,
     FramesOption,
     PresetOption,
     WeightsOption,
+    _backend_options,
     _check_inputs,
-    _load_inputs,
     _progress,
-    _reconstructor,
     _shard,
     app,
     cache_app,
@@ -37,12 +36,12 @@ def reconstruct_command(
     ] = Path("scene.npz"),
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
     frames: FramesOption = 7,
-    backend: BackendOption = DEFAULT_BACKEND,
+    backend: BackendOption = None,
     preset: PresetOption = "small",
     weights: WeightsOption = None,
     device: DeviceOption = "auto",
     dtype: Annotated[
-        str, typer.Option(help="pi3/da3 precision: fp32 (default on CPU) or bf16 (~2x faster).")
+        Dtype, typer.Option(help="pi3/da3 precision: fp32 (default on CPU) or bf16 (~2x faster).")
     ] = "auto",
     conf_threshold: Annotated[float, typer.Option(help="Keep sigmoid(conf) above this.")] = 0.1,
     max_points: Annotated[int, typer.Option(help="Cap on the points kept.")] = 1_000_000,
@@ -52,25 +51,27 @@ def reconstruct_command(
     ] = None,
 ) -> None:
     """Reconstruct images (or video frames) into a scene: points, colors, one camera each."""
-    from think3d.recon import ReconstructionSettings, SceneCache, reconstruct
+    from think3d.images import load_inputs
+    from think3d.recon import ReconstructionSettings, SceneCache, create_backend, reconstruct
 
     _check_inputs(images, video)
     settings = ReconstructionSettings(conf_threshold=conf_threshold, max_points=max_points)
     with console.status("loading images") as status:
-        inputs = _load_inputs(images, video, frames)
+        inputs = load_inputs(images or [], video, frames)
         status.update("preparing the backend")
-        reconstructor = _reconstructor(backend, weights, device, preset, dtype)
+        options = _backend_options(backend, weights, device, preset, dtype)
+        reconstructor = create_backend(options)
         result = reconstruct(
             inputs,
             reconstructor,
             settings=settings,
             cache=SceneCache(cache_dir) if cache else None,
-            progress=lambda stage: status.update(f"{backend}: {stage}"),
+            progress=lambda stage: status.update(f"{options.name}: {stage}"),
         )
     result.scene.save(output_path)
     table = Table(
         title=f"{output_path}: {result.scene.num_points:,} points, "
-        f"{result.scene.num_cameras} cameras ({backend}, cache "
+        f"{result.scene.num_cameras} cameras ({options.name}, cache "
         f"{'hit' if result.cache_hit else 'miss'})"
     )
     table.add_column("stage")
@@ -86,18 +87,18 @@ def cache_build(
     subset: Annotated[str, typer.Option(help="Which subset.")] = "tiny",
     shard: Annotated[str, typer.Option(help="i/n: this process takes every n-th sample.")] = "0/1",
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
-    backend: BackendOption = DEFAULT_BACKEND,
+    backend: BackendOption = None,
     preset: PresetOption = "small",
     weights: WeightsOption = None,
     device: DeviceOption = "auto",
 ) -> None:
     """Precompute the reconstructions of a benchmark (shardable across processes/GPUs)."""
     from think3d.bench.datasets import load_benchmark
-    from think3d.recon import reconstruct
+    from think3d.recon import create_backend, reconstruct
 
     index, count = _shard(shard)
     samples = load_benchmark(benchmark, subset, data_dir)[index::count]
-    reconstructor = _reconstructor(backend, weights, device, preset)
+    reconstructor = create_backend(_backend_options(backend, weights, device, preset))
     hits = 0
     with _progress() as progress:
         task = progress.add_task(f"reconstructing {benchmark} shard {shard}", total=len(samples))

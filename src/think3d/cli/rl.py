@@ -8,13 +8,12 @@ from typing import Annotated
 import typer
 
 from think3d.cli._app import (
-    DEFAULT_BACKEND,
     BackendOption,
     DeviceOption,
     PresetOption,
     WeightsOption,
+    _backend_options,
     _progress,
-    _reconstructor,
     _shard,
     app,
     output,
@@ -51,7 +50,7 @@ def rl_build_data(
         bool, typer.Option("--reconstruct/--no-reconstruct", help="Fill the scene cache.")
     ] = True,
     shard: Annotated[str, typer.Option(help="i/n: reconstruct every n-th item only.")] = "0/1",
-    backend: BackendOption = DEFAULT_BACKEND,
+    backend: BackendOption = None,
     preset: PresetOption = "small",
     weights: WeightsOption = None,
     device: DeviceOption = "auto",
@@ -60,7 +59,7 @@ def rl_build_data(
     from think3d.bench.datasets import load_mindcube_table
     from think3d.bench.samples import write_ids
     from think3d.images import load_images
-    from think3d.recon import ReconstructionSettings, SceneCache, cache_key
+    from think3d.recon import ReconstructionSettings, SceneCache, cache_key, create_backend
     from think3d.rl.data import build_training_set, missing_scenes, write_rows
 
     index, count = _shard(shard)
@@ -76,7 +75,7 @@ def rl_build_data(
         f"of {chosen.pool} excluded)",
     )
     cache = SceneCache()
-    reconstructor = _reconstructor(backend, weights, device, preset)
+    reconstructor = create_backend(_backend_options(backend, weights, device, preset))
     paths: dict[str, str | None] = {}
     mine = chosen.samples[index::count]
     with _progress() as progress:

@@ -9,14 +9,18 @@ from typing import Annotated
 import typer
 
 from think3d.cli._app import (
-    DEFAULT_BACKEND,
+    ApiKeyOption,
     BackendOption,
     DeviceOption,
+    PolicyOption,
     PresetOption,
+    ProtocolOption,
+    TimeoutOption,
+    ViewsOption,
     WeightsOption,
-    _check_finite,
-    _reconstructor,
-    _tool,
+    _agent_settings,
+    _backend_options,
+    _model_name,
     app,
     console,
 )
@@ -41,11 +45,7 @@ def mcp(
     from think3d.serve.mcp_tools import SceneStore, bearer_guard, build_mcp_server, default_roots
     from think3d.threads import current_threads
 
-    threads = current_threads()
-    store = SceneStore(
-        roots=default_roots(root),
-        backend_options={name: {"threads": threads} for name in ("pi3", "da3", "colmap")},
-    )
+    store = SceneStore(roots=default_roots(root), threads=current_threads())
     server = build_mcp_server(store)
     if not http:
         server.run("stdio")
@@ -70,14 +70,12 @@ def mcp(
 @app.command()
 def serve(
     model: Annotated[str, typer.Option(help="The backend model spec (see README).")],
-    api_key: Annotated[str | None, typer.Option(help="Backend API key.")] = None,
+    api_key: ApiKeyOption = None,
     max_renders: Annotated[int, typer.Option(min=0, max=64, help="Render budget K.")] = 3,
-    policy: Annotated[str, typer.Option(help="think3d, no-tools, self-refine, fixed, random.")] = (
-        "think3d"
-    ),
-    protocol: Annotated[str | None, typer.Option(help="native or text.")] = None,
-    views: Annotated[str, typer.Option(help="'ours' or 'paper'.")] = "ours",
-    backend: BackendOption = DEFAULT_BACKEND,
+    policy: PolicyOption = "think3d",
+    protocol: ProtocolOption = None,
+    views: ViewsOption = "ours",
+    backend: BackendOption = None,
     preset: PresetOption = "small",
     weights: WeightsOption = None,
     device: DeviceOption = "auto",
@@ -90,27 +88,23 @@ def serve(
     fetch_urls: Annotated[
         bool, typer.Option(help="Fetch http(s) image URLs (off: data URLs only).")
     ] = False,
-    timeout: Annotated[float, typer.Option(help="Seconds per backend request.")] = 120.0,
+    timeout: TimeoutOption = 120.0,
 ) -> None:
     """Serve Think3D(model) as an OpenAI-compatible chat model (lmms-eval, VLMEvalKit, ...)."""
-    from think3d.agent import Policy, Think3DAgent
-    from think3d.models.spec import create_model, parse_model_spec
+    from think3d.agent.build import build_agent
     from think3d.serve.chat_endpoint import ServeSettings, build_app, served_name
 
-    _check_finite(positive=True, timeout=timeout)
-    spec = parse_model_spec(model)
-    chat = create_model(spec, api_key=api_key, timeout=timeout)
-    agent = Think3DAgent(
-        chat,
-        protocol=protocol or spec.default_protocol,  # type: ignore[arg-type]
-        max_renders=max_renders,
-        policy=Policy(policy),  # type: ignore[arg-type]
-        tool=_tool(None, views),
-    )
-    reconstructor = (
-        None
-        if policy in ("no-tools", "self-refine")
-        else _reconstructor(backend, weights, device, preset)
+    agent = build_agent(
+        _agent_settings(
+            model,
+            api_key=api_key,
+            timeout=timeout,
+            policy=policy,
+            protocol=protocol,
+            max_renders=max_renders,
+            view_preset=views,
+            backend=_backend_options(backend, weights, device, preset),
+        )
     )
     settings = ServeSettings(
         name=served_name(model), out=out, concurrency=concurrency, fetch_urls=fetch_urls
@@ -118,12 +112,7 @@ def serve(
     import uvicorn
 
     console.print(
-        f"Think3D({spec.model}) as {settings.name} on http://{host}:{port}/v1 "
+        f"Think3D({_model_name(model)}) as {settings.name} on http://{host}:{port}/v1 "
         f"(trajectories in {out})"
     )
-    uvicorn.run(
-        build_app(agent, reconstructor or backend, settings),
-        host=host,
-        port=port,
-        log_level="warning",
-    )
+    uvicorn.run(build_app(agent, settings), host=host, port=port, log_level="warning")

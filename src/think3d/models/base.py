@@ -11,11 +11,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, runtime_checkable
 
+from think3d.errors import InvalidInputError
+
 __all__ = [
     "ImagePart",
     "Message",
     "Model",
     "ModelReply",
+    "ProtocolName",
     "Role",
     "TextPart",
     "ToolCall",
@@ -23,6 +26,10 @@ __all__ = [
 ]
 
 Role = Literal["system", "user", "assistant", "tool"]
+
+ProtocolName = Literal["native", "text"]
+"""How tools reach a model: ``native`` function calling, or ``text`` ``<tool_call>`` tags in the
+model's own words (the Hermes / Qwen convention of open models' chat templates)."""
 
 
 @dataclass(frozen=True)
@@ -75,8 +82,29 @@ class Message:
 
 @dataclass(frozen=True)
 class Usage:
+    """Tokens of one reply or a sum of them; :meth:`to_json` is the one spelling in every file
+    (trajectories, result rows, ``think3d serve`` replies), the OpenAI API's."""
+
     prompt_tokens: int = 0
     completion_tokens: int = 0
+
+    def to_json(self) -> dict[str, int]:
+        return {"prompt_tokens": self.prompt_tokens, "completion_tokens": self.completion_tokens}
+
+    @classmethod
+    def from_json(cls, value: object) -> Usage:
+        """Read :meth:`to_json`'s object; ``InvalidInputError`` for anything else. Result files
+        written before the spelling was unified (``prompt``/``completion``) still read."""
+        if not isinstance(value, dict):
+            raise InvalidInputError("usage: expected an object of token counts")
+        legacy = "prompt" in value and "prompt_tokens" not in value
+        keys = ("prompt", "completion") if legacy else ("prompt_tokens", "completion_tokens")
+        counts = [value.get(key) for key in keys]
+        if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in counts):
+            raise InvalidInputError(
+                "usage: expected {'prompt_tokens': int, 'completion_tokens': int}"
+            )
+        return cls(counts[0], counts[1])
 
     def __add__(self, other: Usage) -> Usage:
         return Usage(

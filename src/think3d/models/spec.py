@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from think3d._redact import redact_text
 from think3d.errors import InvalidInputError, MissingCredentialsError, MissingDependencyError
-from think3d.models.base import Model
+from think3d.models.base import Model, ProtocolName
 from think3d.models.retry import RetryPolicy
 
 __all__ = ["GEMINI_BASE_URL", "ModelSpec", "create_model", "parse_model_spec"]
@@ -30,7 +30,7 @@ class ModelSpec:
     base_url: str | None = None
 
     @property
-    def default_protocol(self) -> str:
+    def default_protocol(self) -> ProtocolName:
         """Open models served locally speak the text protocol of their chat template."""
         return "text" if self.backend == "hf" else "native"
 

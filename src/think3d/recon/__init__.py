@@ -6,31 +6,52 @@ Backends: ``pi3`` (our implementation of the Pi3 network, the paper's; CC BY-NC 
 imports its heavy dependencies only when created.
 """
 
+from typing import Any
+
 from think3d.errors import MissingDependencyError
 from think3d.recon.api import Reconstruction, reconstruct
 from think3d.recon.base import (
+    BackendOptions,
+    BackendPool,
+    Dtype,
     Progress,
     ReconstructionSettings,
     Reconstructor,
     available_backends,
     create_backend,
+    default_backend,
     register_backend,
 )
 from think3d.recon.cache import SceneCache, cache_key, default_cache_dir
 from think3d.recon.preprocess import pi3_target_size
 
 
-def _pi3(**options):  # lazy: importing think3d.recon must not import torch
+def _torch_dtype(dtype: Dtype) -> Any:
+    """``"fp32"``/``"bf16"`` as a torch dtype; ``None`` for ``"auto"`` (the backend decides)."""
+    if dtype == "auto":
+        return None
+    import torch
+
+    return {"fp32": torch.float32, "bf16": torch.bfloat16}[dtype]
+
+
+def _pi3(options: BackendOptions) -> Reconstructor:
+    # Lazy: importing think3d.recon must not import torch (`think3d --help` stays fast).
     try:
         from think3d.recon.pi3.backend import Pi3Reconstructor
     except ImportError as exc:
         raise MissingDependencyError(
             f"the pi3 backend needs PyTorch ({exc.name} is missing): pip install 'think3d[recon]'"
         ) from exc
-    return Pi3Reconstructor(**options)
+    return Pi3Reconstructor(
+        weights=options.weights,
+        device=options.device,
+        dtype=_torch_dtype(options.dtype),
+        threads=options.threads,
+    )
 
 
-def _da3(**options):
+def _da3(options: BackendOptions) -> Reconstructor:
     try:
         from think3d.recon.da3.backend import DA3Reconstructor
     except ImportError as exc:
@@ -38,13 +59,20 @@ def _da3(**options):
             f"the da3 backend needs PyTorch and OpenCV ({exc.name} is missing): "
             "pip install 'think3d[recon]'"
         ) from exc
-    return DA3Reconstructor(**options)
+    dtype = _torch_dtype(options.dtype)
+    return DA3Reconstructor(
+        weights=options.weights,
+        preset=options.preset,  # type: ignore[arg-type]  # resolve_weights names the choices
+        device=options.device,
+        threads=options.threads,
+        **({} if dtype is None else {"dtype": dtype}),
+    )
 
 
-def _colmap(**options):
+def _colmap(options: BackendOptions) -> Reconstructor:
     from think3d.recon.colmap import ColmapReconstructor
 
-    return ColmapReconstructor(**options)
+    return ColmapReconstructor(threads=options.threads or 1)
 
 
 register_backend("pi3", _pi3)
@@ -52,6 +80,9 @@ register_backend("da3", _da3)
 register_backend("colmap", _colmap)
 
 __all__ = [
+    "BackendOptions",
+    "BackendPool",
+    "Dtype",
     "Progress",
     "Reconstruction",
     "ReconstructionSettings",
@@ -60,6 +91,7 @@ __all__ = [
     "available_backends",
     "cache_key",
     "create_backend",
+    "default_backend",
     "default_cache_dir",
     "pi3_target_size",
     "reconstruct",

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 from think3d.images import ImageInput, load_images
 from think3d.recon.base import Progress, ReconstructionSettings, Reconstructor, create_backend
-from think3d.recon.cache import SceneCache, cache_key
+from think3d.recon.cache import SceneCache, image_digest, key_of_digests
 from think3d.scene import Scene
 
 __all__ = ["Reconstruction", "reconstruct"]
@@ -33,7 +33,7 @@ class Reconstruction:
 
 def reconstruct(
     images: Sequence[ImageInput],
-    backend: Reconstructor | str = "pi3",
+    backend: Reconstructor | None = None,
     *,
     settings: ReconstructionSettings | None = None,
     cache: SceneCache | bool | None = True,
@@ -43,20 +43,26 @@ def reconstruct(
 
     Args:
         images: paths, PIL images or RGB arrays (1 or more, any sizes).
-        backend: a :class:`Reconstructor` or a registered name (``"pi3"``, ``"colmap"``).
+        backend: a :class:`Reconstructor` (``create_backend(BackendOptions("da3"))``);
+            ``None``: the default backend (:func:`~think3d.recon.default_backend`).
         settings: filtering and capping; part of the cache key.
         cache: ``True`` for the default cache directory, a :class:`SceneCache`, or
             ``False``/``None`` to skip the cache.
         progress: called with each stage's name.
+
+    The scene's ``source`` records what made it (backend, weights, settings and each input
+    image's digest), written here once for every backend; a backend adds only what it alone
+    knows (e.g. its network's input size).
     """
     settings = settings or ReconstructionSettings()
     seconds: dict[str, float] = {}
     started = time.perf_counter()
     arrays = load_images(images)
     seconds["load images"] = time.perf_counter() - started
-    reconstructor = create_backend(backend) if isinstance(backend, str) else backend
+    reconstructor = backend if backend is not None else create_backend()
+    digests = [image_digest(image) for image in arrays]  # hashed once: the key and the source
+    key = key_of_digests(digests, reconstructor.name, reconstructor.weights_id, settings.to_json())
     store = SceneCache() if cache is True else (cache or None)
-    key = cache_key(arrays, reconstructor.name, reconstructor.weights_id, settings.to_json())
     if store is not None:
         started = time.perf_counter()
         cached = store.get(key)
@@ -64,8 +70,17 @@ def reconstruct(
         if cached is not None:
             return Reconstruction(scene=cached, cache_hit=True, key=key, seconds=seconds)
     started = time.perf_counter()
-    scene = reconstructor.reconstruct(arrays, settings, progress)
+    made = reconstructor.reconstruct(arrays, settings, progress)
     seconds["reconstruct"] = time.perf_counter() - started
+    scene = made.with_source(
+        {
+            "backend": reconstructor.name,
+            "weights": reconstructor.weights_id,
+            "settings": settings.to_json(),
+            **made.source,
+            "images": digests,
+        }
+    )
     if store is not None:
         scene = store.put(key, scene)
     return Reconstruction(scene=scene, cache_hit=False, key=key, seconds=seconds)

@@ -9,9 +9,12 @@ the CLI and every consumer then work with it unchanged.
 from __future__ import annotations
 
 import dataclasses
+import os
+import threading
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -19,12 +22,17 @@ from think3d.errors import InvalidInputError
 from think3d.scene import Scene
 
 __all__ = [
+    "DTYPES",
     "STAGES",
+    "BackendOptions",
+    "BackendPool",
+    "Dtype",
     "Progress",
     "ReconstructionSettings",
     "Reconstructor",
     "available_backends",
     "create_backend",
+    "default_backend",
     "register_backend",
 ]
 
@@ -86,11 +94,51 @@ class Reconstructor(Protocol):
         ...
 
 
-_REGISTRY: dict[str, Callable[..., Reconstructor]] = {}
+Dtype = Literal["auto", "fp32", "bf16"]
+DTYPES: tuple[Dtype, ...] = ("auto", "fp32", "bf16")
 
 
-def register_backend(name: str, factory: Callable[..., Reconstructor]) -> None:
-    """Make ``create_backend(name, **options)`` call ``factory(**options)``."""
+def default_backend() -> str:
+    """The backend every front door uses unless told otherwise: ``$THINK3D_BACKEND``, else
+    ``"pi3"``, the paper's reconstructor (``THINK3D_BACKEND=da3`` makes the Apache-2.0,
+    CPU-sized Depth Anything 3 the default)."""
+    return os.environ.get("THINK3D_BACKEND") or "pi3"
+
+
+@dataclass(frozen=True)
+class BackendOptions:
+    """Which backend to build and how; every factory reads the fields it understands.
+
+    Args:
+        name: a registered backend (:func:`available_backends`); default
+            :func:`default_backend`, read when the options are made.
+        preset: ``da3``: ``"small"`` (34 M parameters) or ``"base"`` (135 M).
+        weights: a checkpoint path (``pi3``, ``da3``); ``None``: the backend's environment
+            variable, then the hub cache.
+        device: ``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda:1"``, ...
+        dtype: ``"auto"`` (the backend's default), ``"fp32"`` or ``"bf16"``.
+        threads: CPU threads for the forward pass (``None``: leave the library's setting).
+    """
+
+    name: str = field(default_factory=default_backend)
+    preset: str = "small"
+    weights: Path | None = None
+    device: str = "auto"
+    dtype: Dtype = "auto"
+    threads: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.dtype not in DTYPES:
+            raise InvalidInputError(f"dtype: {self.dtype!r}; use one of {', '.join(DTYPES)}")
+        if self.weights is not None and not isinstance(self.weights, Path):
+            object.__setattr__(self, "weights", Path(self.weights))
+
+
+_REGISTRY: dict[str, Callable[[BackendOptions], Reconstructor]] = {}
+
+
+def register_backend(name: str, factory: Callable[[BackendOptions], Reconstructor]) -> None:
+    """Make ``create_backend(BackendOptions(name, ...))`` call ``factory(options)``."""
     _REGISTRY[name] = factory
 
 
@@ -98,10 +146,28 @@ def available_backends() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def create_backend(name: str, **options: Any) -> Reconstructor:
-    """Build a registered backend; unknown names list the known ones."""
-    if name not in _REGISTRY:
+def create_backend(options: BackendOptions | None = None) -> Reconstructor:
+    """Build a registered backend (``None``: the default one); unknown names list the known
+    ones. Building is cheap: networks load on the first reconstruction."""
+    options = options or BackendOptions()
+    if options.name not in _REGISTRY:
         raise InvalidInputError(
-            f"backend: {name!r} is unknown; available: {', '.join(available_backends())}"
+            f"backend: {options.name!r} is unknown; available: {', '.join(available_backends())}"
         )
-    return _REGISTRY[name](**options)
+    return _REGISTRY[options.name](options)
+
+
+class BackendPool:
+    """Backends built once per :class:`BackendOptions` and kept, with their loaded networks,
+    for the life of a server (building is cheap, but the first reconstruction of each new
+    backend object loads its network: seconds for DA3, a minute for Pi3 on a CPU)."""
+
+    def __init__(self) -> None:
+        self._backends: dict[BackendOptions, Reconstructor] = {}
+        self._lock = threading.Lock()
+
+    def get(self, options: BackendOptions) -> Reconstructor:
+        with self._lock:
+            if options not in self._backends:
+                self._backends[options] = create_backend(options)
+            return self._backends[options]

@@ -48,12 +48,20 @@ def image_digest(image: np.ndarray) -> str:
 def cache_key(
     images: Sequence[np.ndarray], backend: str, weights_id: str, settings: dict[str, Any]
 ) -> str:
-    """The content address of a reconstruction."""
+    """The content address of a reconstruction of ``images``."""
+    return key_of_digests([image_digest(i) for i in images], backend, weights_id, settings)
+
+
+def key_of_digests(
+    digests: Sequence[str], backend: str, weights_id: str, settings: dict[str, Any]
+) -> str:
+    """:func:`cache_key` from the images' :func:`image_digest` values (hashed once by a caller
+    that also records them)."""
     digest = hashlib.sha256(_VERSION.encode())
     header = {"backend": backend, "weights": weights_id, "settings": settings}
     digest.update(json.dumps(header, sort_keys=True).encode())
-    for image in images:
-        digest.update(image_digest(image).encode())
+    for image in digests:
+        digest.update(image.encode())
     return digest.hexdigest()
 
 
@@ -88,13 +96,7 @@ class SceneCache:
 
         When the cache cannot be written, the scene is returned all the same (logged).
         """
-        stored = Scene(
-            points=scene.points,
-            colors=scene.colors,
-            cameras=scene.cameras,
-            conf=scene.conf,
-            source={**scene.source, "cache_key": key},
-        )
+        stored = scene.with_source({**scene.source, "cache_key": key})
         path = self.path(key)
         try:
             if path.is_dir() and not path.is_symlink():

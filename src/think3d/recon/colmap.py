@@ -18,7 +18,6 @@ from PIL import Image
 
 from think3d.errors import MissingDependencyError, ReconstructionError
 from think3d.recon.base import Progress, ReconstructionSettings
-from think3d.recon.cache import image_digest
 from think3d.recon.postprocess import reanchor
 from think3d.scene import Camera, Scene
 
@@ -155,11 +154,6 @@ class ColmapReconstructor:
             points=points.astype(np.float32),
             colors=colors,
             cameras=cameras,
-            source={
-                "backend": self.name,
-                "weights": self.weights_id,
-                "settings": settings.to_json(),
-                "sparse_points": len(points),
-                "images": [image_digest(image) for image in images],
-            },
+            # What only this backend knows; recon.api adds backend, weights, settings, images.
+            source={"sparse_points": len(points)},
         )

@@ -24,7 +24,7 @@ from typing import Any
 import anyio
 
 from think3d._json import parse_json
-from think3d.agent import SceneSource, Task, Think3DAgent
+from think3d.agent import Task, Think3DAgent
 from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
 from think3d.images import decode_image
 from think3d.limits import MAX_REQUEST_BYTES, MAX_REQUEST_IMAGES
@@ -40,7 +40,6 @@ except ImportError as exc:  # the CLI imports this module only for `think3d serv
     ) from exc
 
 __all__ = ["ServeSettings", "build_app", "task_from_request"]
-
 
 
 @dataclass(frozen=True)
@@ -140,9 +139,9 @@ def task_from_request(body: Any, fetch_urls: bool = False) -> tuple[Task, list[A
     return task, images
 
 
-def build_app(agent: Think3DAgent, reconstructor: Any, settings: ServeSettings) -> Starlette:
-    """The ASGI app serving ``agent`` (its model is the backend; ``reconstructor`` makes the
-    scenes, through the cache)."""
+def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
+    """The ASGI app serving ``agent`` (its model is the backend; its reconstructor makes the
+    scenes, through the cache: :meth:`~think3d.agent.Think3DAgent.scene_for`)."""
     limiter = anyio.CapacityLimiter(max(1, settings.concurrency))
 
     async def models(request: Request) -> JSONResponse:
@@ -169,7 +168,7 @@ def build_app(agent: Think3DAgent, reconstructor: Any, settings: ServeSettings) 
         except Think3DError as exc:
             return _error(400, str(exc))
         started = time.perf_counter()
-        scene = SceneSource.lazy(images, reconstructor)
+        scene = agent.scene_for(images)
         episode = await anyio.to_thread.run_sync(lambda: agent.run(task, scene), limiter=limiter)
         trajectory_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:8]}"
         folder = settings.out / trajectory_id
@@ -191,11 +190,7 @@ def build_app(agent: Think3DAgent, reconstructor: Any, settings: ServeSettings) 
                         "finish_reason": "stop",
                     }
                 ],
-                "usage": {
-                    "prompt_tokens": usage.prompt_tokens,
-                    "completion_tokens": usage.completion_tokens,
-                    "total_tokens": usage.total_tokens,
-                },
+                "usage": {**usage.to_json(), "total_tokens": usage.total_tokens},
                 "think3d": {
                     "trajectory": trajectory_id,
                     "status": episode.status,

@@ -30,7 +30,7 @@ from think3d.agent.tool import (
 )
 from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
 from think3d.images import encode_image, sample_video_frames
-from think3d.recon.base import STAGES
+from think3d.recon.base import STAGES, BackendOptions, BackendPool, default_backend
 from think3d.scene import Scene, load_scene
 
 try:
@@ -46,10 +46,18 @@ __all__ = ["SceneStore", "build_mcp_server"]
 
 @dataclass
 class SceneStore:
-    """The scenes a server has made or opened, by id; inputs confined to ``roots``."""
+    """The scenes a server has made or opened, by id; inputs confined to ``roots``.
+
+    Args:
+        roots: the folders a client's paths must lie in.
+        threads: CPU threads of the reconstruction backends.
+        backends: the backends built so far, one per option set, kept with their loaded
+            networks for the server's life (a second reconstruction does not reload weights).
+    """
 
     roots: Sequence[Path]
-    backend_options: dict[str, Any] = field(default_factory=dict)
+    threads: int | None = None
+    backends: BackendPool = field(default_factory=BackendPool)
     scenes: dict[str, Scene] = field(default_factory=dict)
     renders: dict[str, int] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
@@ -123,13 +131,13 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         images: list[str] | None = None,
         video: str | None = None,
         frames: int = 7,
-        backend: str = "pi3",
+        backend: str | None = None,
     ) -> dict[str, Any]:
         """Reconstruct a 3D scene (colored points and one camera per image) from image files in
         camera order, or from `frames` frames of a video. Returns a scene_id for render_view.
-        Backends: pi3 (the paper's), da3 (fast on CPU) or colmap. Cached: same inputs are free.
+        Backends: pi3 (the paper's), da3 (fast on CPU) or colmap; default: the server's
+        (THINK3D_BACKEND, else pi3). Cached: same inputs are free.
         """
-        from think3d.recon import create_backend
         from think3d.recon import reconstruct as run_reconstruction
 
         try:
@@ -141,7 +149,8 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
                 if not images:
                     raise InvalidInputError("images: give at least one image path")
                 inputs = [store.path(p) for p in images]
-            reconstructor = create_backend(backend, **store.backend_options.get(backend, {}))
+            options = BackendOptions(name=backend or default_backend(), threads=store.threads)
+            reconstructor = store.backends.get(options)
         except Think3DError as exc:
             raise fail(exc) from None
 

@@ -14,7 +14,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,10 +26,14 @@ from think3d.agent.tool import (
     render_tool_view,
     tool_view_camera,
 )
+from think3d.agent.trajectory import Trajectory, load_trajectory
 from think3d.errors import InvalidInputError, MissingDependencyError
-from think3d.images import load_image
+from think3d.images import decode_image, load_image
 from think3d.render import RenderOptions, render_points
 from think3d.scene import Camera, Scene
+
+if TYPE_CHECKING:
+    from think3d.bench.results import ResultRow
 
 __all__ = ["Think3DViewer", "ViewInputs", "episode_views", "open_view_inputs", "run_views"]
 
@@ -59,34 +63,16 @@ class EpisodeView:
     image: np.ndarray | None = None
 
 
-def episode_views(trajectory: str | Path) -> tuple[dict[str, Any], list[EpisodeView]]:
-    """A saved trajectory's document and its renders, in order."""
-    from think3d.agent.episode import load_episode_json
-
-    path = Path(trajectory)
-    folder = path if path.is_dir() else path.parent
-    document = load_episode_json(path)
+def episode_views(trajectory: Trajectory) -> list[EpisodeView]:
+    """A saved episode's renders, in order (a render's image only when the trajectory's own
+    folder holds it: :func:`~think3d.agent.trajectory.load_trajectory` decides)."""
     views = []
-    for step in document.get("steps") or []:
-        arguments = step.get("arguments") if isinstance(step, dict) else None
-        if step.get("type") != "observation" or not isinstance(arguments, dict):
-            continue
-        try:
-            args = RenderArgs(**arguments)
-        except TypeError:
-            continue
-        image = None
-        if isinstance(step.get("image"), str) and (folder / step["image"]).is_file():
-            image = load_image(folder / step["image"])
-        views.append(
-            EpisodeView(
-                int(step.get("render_number") or len(views) + 1),
-                args,
-                str(step.get("text", "")),
-                image,
-            )
-        )
-    return document, views
+    for step in trajectory.renders:
+        assert step.arguments is not None  # what Trajectory.renders means
+        image = load_image(step.image.path) if step.image and step.image.path else None
+        number = step.render_number or len(views) + 1
+        views.append(EpisodeView(number, step.arguments, step.text, image))
+    return views
 
 
 def _wxyz(camera: Camera) -> np.ndarray:
@@ -258,18 +244,12 @@ def _thumbnail(width: int, height: int, long_side: int = 160) -> tuple[int, int]
     return max(1, round(width * scale)), max(1, round(height * scale))
 
 
-def run_views(results: Sequence[dict[str, Any]]) -> list[EpisodeView]:
-    """Every viewpoint a run's results requested (``results.jsonl`` rows), numbered in order."""
+def run_views(results: Sequence[ResultRow]) -> list[EpisodeView]:
+    """Every viewpoint a run's results requested, numbered in order (captioned by sample)."""
     views = []
     for row in results:
-        for entry in row.get("views") or []:
-            try:
-                args = RenderArgs(**entry)
-            except TypeError:
-                raise InvalidInputError(
-                    f"{row.get('id')}: a view is not render_view arguments"
-                ) from None
-            views.append(EpisodeView(len(views) + 1, args, str(row.get("id"))))
+        for args in row.views:
+            views.append(EpisodeView(len(views) + 1, args, row.id))
     return views
 
 
@@ -297,45 +277,36 @@ def open_view_inputs(
     from think3d.scene import load_scene
 
     if run is not None:
-        from think3d.bench.runner import read_results
+        from think3d.bench.report import heatmap_counts, heatmap_png
+        from think3d.bench.results import read_results
 
-        rows = [r for r in read_results(run) if r.get("trajectory")]
+        rows = [r for r in read_results(run) if r.trajectory]
         if not rows:
             raise InvalidInputError(f"{run}: no results with a saved trajectory")
-        chosen = next((r for r in rows if r["id"] == sample), None) if sample else rows[0]
+        chosen = next((r for r in rows if r.id == sample), None) if sample else rows[0]
         if chosen is None:
             raise InvalidInputError(f"{run}: no sample {sample!r}")
-        import tempfile
-
-        from think3d.bench.report import write_heatmap
-
-        episode = open_view_inputs(scene_path, inside(run, chosen["trajectory"]))
-        with tempfile.TemporaryDirectory() as scratch:
-            heatmap = load_image(write_heatmap(rows, Path(scratch) / "heatmap.png", run.name))
-        title = f"{run.name}: all viewpoints on {chosen['id']}"
+        assert chosen.trajectory is not None  # rows were filtered on it
+        episode = open_view_inputs(scene_path, inside(run, chosen.trajectory))
+        heatmap = decode_image(heatmap_png(heatmap_counts(rows), run.name), "heatmap")
+        title = f"{run.name}: all viewpoints on {chosen.id}"
         return ViewInputs(episode.scene, episode.images, run_views(rows), title, heatmap)
     if trajectory is not None:
-        document, views = episode_views(trajectory)
-        folder = trajectory if trajectory.is_dir() else trajectory.parent
+        saved = load_trajectory(trajectory)
         if scene_path is not None:
             scene = load_scene(scene_path)
         else:
-            key = (document.get("reconstruction") or {}).get("key")
+            key = saved.reconstruction.get("key")
             scene = SceneCache().get(key) if isinstance(key, str) else None
             if scene is None:
                 raise InvalidInputError(
                     f"{trajectory}: its scene is not in the reconstruction cache; pass the scene "
                     "file (think3d view SCENE.npz --trajectory ...)"
                 )
-        images = []
-        for reference in (document.get("task") or {}).get("images") or []:
-            try:
-                images.append(load_image(inside(folder, reference)))
-            except (InvalidInputError, TypeError):
-                images = []
-                break
-        usable = images if len(images) == scene.num_cameras else None
-        return ViewInputs(scene, usable, views, f"episode {(document.get('task') or {}).get('id')}")
+        paths = [image.path for image in saved.images]
+        images = [load_image(p) for p in paths if p is not None]
+        usable = images if len(images) == len(paths) == scene.num_cameras else None
+        return ViewInputs(scene, usable, episode_views(saved), f"episode {saved.task_id}")
     if scene_path is None:
         raise InvalidInputError("give a scene file, --trajectory DIR or --run DIR")
     return ViewInputs(load_scene(scene_path), title=scene_path.name)

@@ -12,7 +12,6 @@ import torch
 
 from think3d.errors import ReconstructionError
 from think3d.recon.base import Progress, ReconstructionSettings
-from think3d.recon.cache import image_digest
 from think3d.recon.checkpoints import weights_fingerprint
 from think3d.recon.da3.network import DA3Network
 from think3d.recon.da3.preprocess import DA3_PROCESS_RES, Placement, da3_resize, normalise
@@ -113,13 +112,8 @@ class DA3Reconstructor:
             original_sizes=[(image.shape[1], image.shape[0]) for image in images],
             settings=settings,
             conf_percentile=self.conf_percentile,
-            source={
-                "backend": self.name,
-                "weights": self.weights_id,
-                "settings": settings.to_json(),
-                "network_size": [int(resized.shape[2]), int(resized.shape[1])],
-                "images": [image_digest(image) for image in images],
-            },
+            # What only this backend knows; recon.api adds backend, weights, settings, images.
+            source={"network_size": [int(resized.shape[2]), int(resized.shape[1])]},
         )
 
 
@@ -184,5 +178,5 @@ def da3_points(
         colors=images.reshape(-1, 3)[indices],
         cameras=cameras,
         conf=(1.0 - 1.0 / confidence).astype(np.float16),  # ≥ 1 → a [0, 1) score
-        source=source or {"backend": "da3"},
+        source=source or {},
     )

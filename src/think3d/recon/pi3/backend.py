@@ -10,7 +10,6 @@ import numpy as np
 import torch
 
 from think3d.recon.base import Progress, ReconstructionSettings
-from think3d.recon.cache import image_digest
 from think3d.recon.pi3.network import Pi3
 from think3d.recon.pi3.weights import load_pi3, resolve_weights, weights_fingerprint
 from think3d.recon.postprocess import points_to_scene
@@ -97,11 +96,6 @@ class Pi3Reconstructor:
             threshold=settings.conf_threshold,
             edge_rtol=settings.edge_rtol,
             max_points=settings.max_points,
-            source={
-                "backend": self.name,
-                "weights": self.weights_id,
-                "settings": settings.to_json(),
-                "network_size": [int(resized.shape[2]), int(resized.shape[1])],
-                "images": [image_digest(image) for image in images],
-            },
+            # What only this backend knows; recon.api adds backend, weights, settings, images.
+            source={"network_size": [int(resized.shape[2]), int(resized.shape[1])]},
         )

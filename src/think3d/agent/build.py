@@ -1,0 +1,137 @@
+"""The one builder of the agent every front door runs (``ask``, ``eval``, ``serve``, the viewer)
+and of the render tool RL trains with: typed settings in, a ready :class:`Think3DAgent` out.
+
+The front doors only translate their options into :class:`AgentSettings`; what a policy needs
+(a model, a reconstructor or not, which tool) is decided here and by the agent itself.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+from think3d.agent.episode import Episode, Task
+from think3d.agent.loop import Policy, PolicyName, Think3DAgent
+from think3d.agent.scene_source import SceneSource
+from think3d.agent.tool import RENDER_VIEW, Ablation, ToolSpec, ViewsName
+from think3d.answers import lettered
+from think3d.errors import InvalidInputError
+from think3d.images import ImageInput, load_inputs
+from think3d.models.base import ProtocolName
+from think3d.recon.base import BackendOptions, create_backend
+from think3d.scene import Scene
+
+__all__ = ["AgentSettings", "ask_question", "build_agent", "build_tool"]
+
+
+def build_tool(ablation: Ablation | None = None, view_preset: ViewsName = "ours") -> ToolSpec:
+    """The render tool: a Table 3 row (``None``: the full tool) with ``ours`` or ``paper``
+    views. Evaluation and RL both take their tool from here."""
+    return RENDER_VIEW.ablated(ablation).with_views(view_preset)
+
+
+@dataclass(frozen=True)
+class AgentSettings:
+    """How an agent behaves, from whichever front door.
+
+    Args:
+        model: a model spec (``openai:gpt-4.1``, ``openai:MODEL@http://host:8000/v1``,
+            ``gemini:...``, ``hf:REPO``).
+        api_key: the key (else ``OPENAI_API_KEY`` / ``GEMINI_API_KEY``); never printed.
+        timeout: seconds per model request (> 0).
+        temperature: sampling temperature (≥ 0).
+        policy: ``think3d`` or one of the paper's baselines.
+        protocol: ``native`` or ``text``; ``None``: the model spec's default (``text`` for
+            ``hf:``).
+        max_renders: the render budget K.
+        max_images: the model's image limit (``None``: none; see ``agent.protocols``).
+        view_preset: ``ours`` or ``paper`` views.
+        ablation: a Table 3 row, or ``None`` for the full tool.
+        backend: how a task's scene is reconstructed when the policy renders; ``None`` when
+            every scene is given (``ask --scene``).
+    """
+
+    model: str
+    api_key: str | None = field(default=None, repr=False)
+    timeout: float = 120.0
+    temperature: float = 0.0
+    policy: PolicyName = "think3d"
+    protocol: ProtocolName | None = None
+    max_renders: int = 3
+    max_images: int | None = None
+    view_preset: ViewsName = "ours"
+    ablation: Ablation | None = None
+    backend: BackendOptions | None = field(default_factory=BackendOptions)
+
+    def __post_init__(self) -> None:
+        if not self.model:
+            raise InvalidInputError(
+                "model: a model spec is required, e.g. openai:gpt-4.1 or "
+                "openai:Qwen/Qwen3-VL-4B-Instruct@http://localhost:8000/v1"
+            )
+        for name, value, positive in (
+            ("timeout", self.timeout, True),
+            ("temperature", self.temperature, False),
+        ):
+            if not math.isfinite(value) or value < 0 or (positive and value == 0):
+                bound = "> 0" if positive else "≥ 0"
+                raise InvalidInputError(f"{name}: must be a finite number {bound}, got {value}")
+
+
+def build_agent(settings: AgentSettings) -> Think3DAgent:
+    """The agent ``settings`` describe. The model's credentials are checked now (a missing key
+    fails before any reconstruction); a reconstructor is made only when the policy renders
+    (building one is cheap: its network loads on the first reconstruction).
+    """
+    from think3d.models.spec import create_model, parse_model_spec
+
+    spec = parse_model_spec(settings.model)
+    model = create_model(
+        spec, api_key=settings.api_key, timeout=settings.timeout, temperature=settings.temperature
+    )
+    agent = Think3DAgent(
+        model,
+        protocol=settings.protocol or spec.default_protocol,
+        max_renders=settings.max_renders,
+        max_images=settings.max_images,
+        policy=Policy(settings.policy),
+        tool=build_tool(settings.ablation, settings.view_preset),
+    )
+    if agent.needs_scene and settings.backend is not None:
+        return replace(agent, reconstructor=create_backend(settings.backend))
+    return agent
+
+
+def ask_question(
+    settings: AgentSettings,
+    question: str,
+    options: Sequence[str] = (),
+    *,
+    images: Sequence[ImageInput] = (),
+    video: str | os.PathLike[str] | None = None,
+    frames: int = 7,
+    scene: Scene | None = None,
+) -> Episode:
+    """One question about ``images`` or ``frames`` frames of ``video`` (camera k is image k),
+    answered by the agent ``settings`` describe: what ``think3d ask`` runs. The model's
+    credentials are checked before any image is read.
+
+    Args:
+        options: the answer options, lettered A, B, ... (none: they are in the question).
+        scene: a precomputed scene with one camera per image; ``None``: reconstructed on the
+            model's first render (through the cache) when the policy renders.
+    """
+    if not question:
+        raise InvalidInputError("question: the question is empty")
+    agent = build_agent(replace(settings, backend=None) if scene is not None else settings)
+    inputs = load_inputs(images, video, frames)
+    if scene is not None and scene.num_cameras != len(inputs):
+        raise InvalidInputError(
+            f"the scene has {scene.num_cameras} cameras but {len(inputs)} images were given; "
+            "they must match one to one"
+        )
+    task = Task.from_images(inputs, question, lettered(options))
+    source = SceneSource.fixed(scene) if scene is not None else agent.scene_for(inputs)
+    return agent.run(task, source)

@@ -1,0 +1,230 @@
+"""What ``think3d eval`` and ``think3d score`` do, as functions: evaluate an agent on a
+benchmark subset (resumable, concurrent), or score model outputs produced anywhere. Both end in
+:class:`~think3d.bench.results.ResultRow` objects, so that one report code builds every table.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from think3d._json import read_jsonl
+from think3d.agent.build import AgentSettings, build_agent
+from think3d.bench.datasets import BENCHMARKS, load_benchmark
+from think3d.bench.report import ReportTable, build_table
+from think3d.bench.results import ResultRow, failures, read_results
+from think3d.bench.runner import run_eval
+from think3d.bench.samples import Sample
+from think3d.bench.scoring import normalize_options, score_answer
+from think3d.errors import InvalidInputError
+
+__all__ = ["EvalOutcome", "EvalSettings", "Rescored", "evaluate", "rescore"]
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """One evaluation.
+
+    Args:
+        benchmark: ``mindcube``, ``blink`` or ``vsibench``.
+        agent: the agent to evaluate (model, policy, tool, budget, backend).
+        subset: which items (``tiny``, ``sample-40``, ``val``, ``all``; see
+            :func:`~think3d.bench.datasets.load_benchmark`).
+        runs: repetitions per sample.
+        concurrency: episodes in flight at once.
+        limit: only the first N samples.
+        data_dir: the benchmark's files (else ``THINK3D_DATA_DIR`` or the hub).
+    """
+
+    benchmark: str
+    agent: AgentSettings
+    subset: str = "tiny"
+    runs: int = 1
+    concurrency: int = 8
+    limit: int | None = None
+    data_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.benchmark not in BENCHMARKS:
+            raise InvalidInputError(
+                f"benchmark: {self.benchmark!r}; use one of {', '.join(BENCHMARKS)}"
+            )
+        for name in ("runs", "concurrency"):
+            if getattr(self, name) < 1:
+                raise InvalidInputError(f"{name}: must be ≥ 1, got {getattr(self, name)}")
+        if self.limit is not None and self.limit < 0:
+            raise InvalidInputError(f"limit: must be ≥ 0, got {self.limit}")
+
+
+@dataclass(frozen=True)
+class EvalOutcome:
+    """The results of every (sample, run) of an evaluation, from this call and earlier ones."""
+
+    rows: list[ResultRow]
+    folder: Path
+
+    @property
+    def correct(self) -> int:
+        return sum(row.correct for row in self.rows)
+
+    @property
+    def failures(self) -> Counter[str]:
+        return failures(self.rows)
+
+
+def evaluate(
+    settings: EvalSettings,
+    out: str | os.PathLike[str],
+    *,
+    on_start: Callable[[int, int], None] | None = None,
+    on_result: Callable[[ResultRow], None] | None = None,
+) -> EvalOutcome:
+    """Run (or resume) ``settings`` into the run folder ``out``.
+
+    Args:
+        on_start: called once with the number of (sample, run) jobs and how many are done
+            already (progress bars).
+        on_result: called with each new result.
+    """
+    agent = build_agent(settings.agent)  # a missing key fails here, before the data loads
+    samples = load_benchmark(settings.benchmark, settings.subset, settings.data_dir)
+    samples = samples[: settings.limit]
+    folder = Path(out)
+    wanted = {(s.id, run) for s in samples for run in range(settings.runs)}
+    if on_start is not None:
+        done = [r for r in read_results(folder) if r.key in wanted and not r.failed]
+        on_start(len(wanted), len(done))
+    config = {
+        "benchmark": settings.benchmark,
+        "subset": settings.subset,
+        "model": agent.model.model_id,
+        "policy": agent.policy.name,
+        "runs": settings.runs,
+        "temperature": settings.agent.temperature,
+        "ablation": settings.agent.ablation,
+        "views": settings.agent.view_preset,
+        "max_renders": agent.max_renders,
+        "protocol": agent.protocol,
+        "samples": [s.id for s in samples],
+    }
+    run_eval(
+        samples,
+        agent,
+        folder,
+        runs=settings.runs,
+        concurrency=settings.concurrency,
+        settings=config,
+        on_result=on_result,
+    )
+    return EvalOutcome([r for r in read_results(folder) if r.key in wanted], folder)
+
+
+@dataclass(frozen=True)
+class Rescored:
+    """Outputs scored by :func:`rescore`: the input lines with what was read added (to write
+    back), the same as result rows, and their table (the report's)."""
+
+    lines: list[dict[str, Any]]
+    rows: list[ResultRow]
+    table: ReportTable
+
+    @property
+    def methods(self) -> Counter[str]:
+        return Counter(row.method for row in self.rows)
+
+
+def rescore(
+    predictions: str | os.PathLike[str],
+    benchmark: str,
+    *,
+    data_dir: str | os.PathLike[str] | None = None,
+    official_only: bool = False,
+    lenient: bool | None = None,
+) -> Rescored:
+    """Score a JSONL of model outputs (``id``, ``output`` and optionally ``answer``,
+    ``options``, ``category``, ``run``), read exactly as evaluation reads answers; answers,
+    options and categories missing from a line come from the benchmark's own files.
+
+    Args:
+        official_only: the benchmark's official extractor alone (no ``<answer>`` tag first).
+        lenient: also our fallbacks after it (default: BLINK only).
+    """
+    if benchmark not in BENCHMARKS:
+        raise InvalidInputError(f"benchmark: {benchmark!r}; use one of {', '.join(BENCHMARKS)}")
+    path = Path(predictions)
+    lines = read_jsonl(path)
+    known = _known_samples(benchmark, data_dir) if any("answer" not in r for r in lines) else {}
+    scored_lines, rows = [], []
+    for number, line in enumerate(lines, start=1):
+        try:
+            row = _rescored_row(line, benchmark, known, official_only, lenient)
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"{path}:{number}: {exc}") from None
+        rows.append(row)
+        scored_lines.append(
+            {
+                **line,
+                "answer": row.answer,
+                "category": row.category,
+                "prediction": row.prediction,
+                "method": row.method,
+                "correct": row.correct,
+            }
+        )
+    table = build_table({path.stem: rows}, benchmark)
+    return Rescored(scored_lines, rows, table)
+
+
+_ONE_CATEGORY = {"blink": "Multi-view"}
+"""The category of every line of a benchmark that has only one (its report column)."""
+
+
+def _known_samples(benchmark: str, data_dir: str | os.PathLike[str] | None) -> dict[str, Sample]:
+    """Every sample of the benchmark's evaluation split, by id (answers for lines without)."""
+    subset = {"vsibench": "all", "mindcube": "tiny", "blink": "val"}[benchmark]
+    return {s.id: s for s in load_benchmark(benchmark, subset, data_dir)}
+
+
+def _rescored_row(
+    line: Mapping[str, Any],
+    benchmark: str,
+    known: Mapping[str, Sample],
+    official_only: bool,
+    lenient: bool | None,
+) -> ResultRow:
+    sample_id = line.get("id")
+    sample = known.get(sample_id) if isinstance(sample_id, str) else None
+    answer = line.get("answer") or (sample.answer if sample else None)
+    if answer is None:
+        raise InvalidInputError("no answer in the file or the data set")
+    output = line.get("output")
+    default_category = sample.category if sample else _ONE_CATEGORY.get(benchmark, "all")
+    category = line.get("category") or default_category
+    for name, value in (("answer", answer), ("output", output), ("category", category)):
+        if value is not None and not isinstance(value, str | int | float):
+            raise InvalidInputError(f"{name} must be text, got {type(value).__name__}")
+    run = line.get("run", 0)
+    if isinstance(run, bool) or not isinstance(run, int):
+        raise InvalidInputError("run must be an integer")
+    options = normalize_options(line.get("options")) or (sample.options if sample else {})
+    truth = str(answer).strip("() ").upper()
+    scored = score_answer(
+        str(output or ""), truth, benchmark, options, tag_first=not official_only, lenient=lenient
+    )
+    return ResultRow(
+        id=str(sample_id),
+        run=run,
+        benchmark=benchmark,
+        category=str(category),
+        answer=truth,
+        status="answered" if scored.prediction is not None else "unparsed",
+        correct=scored.correct,
+        options=options,
+        output=str(output or ""),
+        prediction=scored.prediction,
+        method=scored.method,
+    )
