@@ -114,7 +114,7 @@ def bench_serve(requests: int = 32) -> None:
         settings = ServeSettings(
             name="think3d/scripted", out=Path(tempfile.mkdtemp()), concurrency=16
         )
-        with running(build_app(agent, "pi3", settings)) as url:
+        with running(build_app(agent, settings)) as url:  # no render: no reconstructor
             served = openai.OpenAI(api_key="x", base_url=f"{url}/v1", max_retries=0)
             direct = openai.OpenAI(api_key="x", base_url=backend.base_url, max_retries=0)
             for concurrency in (1, 16):

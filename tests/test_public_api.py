@@ -22,6 +22,10 @@ MODULES = [
     "think3d.answers",
     "think3d.recon",
     "think3d.recon.pi3",
+    "think3d.recon.da3",
+    "think3d.extractors",
+    "think3d.bench.results",
+    "think3d.agent.trajectory",
     "think3d.agent",
     "think3d.agent.tool",
     "think3d.models",
@@ -51,3 +55,25 @@ def test_errors_form_one_tree():
 
     for name in errors.__all__:
         assert issubclass(getattr(errors, name), errors.Think3DError)
+
+
+def test_the_network_loaders_are_public_where_the_contract_put_them():
+    from think3d import recon
+    from think3d.recon import da3, pi3
+    from think3d.recon.da3.weights import load_da3
+    from think3d.recon.pi3.weights import load_pi3
+
+    assert recon.load_da3 is da3.load_da3 is load_da3
+    assert recon.load_pi3 is pi3.load_pi3 is load_pi3
+    assert {"DA3Reconstructor", "load_da3"} <= set(da3.__all__)
+    assert {"Pi3Reconstructor", "load_pi3"} <= set(pi3.__all__)
+
+
+def test_importing_recon_does_not_import_torch():
+    import subprocess
+    import sys
+
+    code = "import sys, think3d.recon; print('torch' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "False"

@@ -238,7 +238,7 @@ class Think3DAgent:
     def _execute(
         self, episode: Episode, scene: SceneSource, call: ToolCall, number: int
     ) -> ObservationStep:
-        checked = validate_arguments(call.arguments, len(episode.task.images), call.name, self.tool)
+        checked = validate_arguments(call.payload, len(episode.task.images), call.name, self.tool)
         if isinstance(checked, ToolError):
             return ObservationStep(call=call, text=checked.message, error=checked.message)
         return self._render(episode, scene, checked, number, call)

@@ -52,10 +52,16 @@ def read_tool_calls(
             calls.append(ToolCall(id=call_id, name="", arguments=body))
             continue
         arguments = payload.get("arguments", payload.get("parameters", {}))
-        text = arguments if isinstance(arguments, str) else json.dumps(arguments)
         name = payload.get("name", "")
+        # Parsed once here; the JSON text is only the trajectory's record of it.
+        text, decoded = (arguments, None) if isinstance(arguments, str) else (None, arguments)
         calls.append(
-            ToolCall(id=call_id, name=name if isinstance(name, str) else "", arguments=text)
+            ToolCall(
+                id=call_id,
+                name=name if isinstance(name, str) else "",
+                arguments=text if text is not None else json.dumps(decoded),
+                decoded=decoded,
+            )
         )
     return tuple(calls)
 

@@ -324,7 +324,7 @@ def validate_arguments(
     modes = " or ".join(f"'{m}'" for m in spec.modes)
     camera_text = f"camera (integer 1-{num_cameras}), " if spec.camera_choice else ""
     allowed = (
-        f"call render_view with {camera_text}mode ({modes}), azimuth (-180 to 180) and "
+        f"call {spec.name} with {camera_text}mode ({modes}), azimuth (-180 to 180) and "
         "elevation (-90 to 90)"
     )
     if isinstance(raw, str) and len(raw) > MAX_ARGUMENT_CHARS:
@@ -340,11 +340,11 @@ def validate_arguments(
                 detail = f"it is not valid JSON ({problem})"
         return ToolError(
             f'Error: the tool call could not be read: {detail}; write <tool_call>{{"name": '
-            f'"render_view", "arguments": {{...}}}}</tool_call> and {allowed}.'
+            f'"{spec.name}", "arguments": {{...}}}}</tool_call> and {allowed}.'
         )
-    if name != RENDER_VIEW.name:
+    if name != spec.name:
         return ToolError(
-            f"Error: unknown tool {echo(name)}; the only tool is render_view: {allowed}."
+            f"Error: unknown tool {echo(name)}; the only tool is {spec.name}: {allowed}."
         )
     arguments = raw
     if isinstance(raw, str):

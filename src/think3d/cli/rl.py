@@ -56,54 +56,29 @@ def rl_build_data(
     device: DeviceOption = "auto",
 ) -> None:
     """Sample MindCube training items (no evaluation scene) and precompute their scenes."""
-    from think3d.bench.datasets import load_mindcube_table
-    from think3d.bench.samples import write_ids
-    from think3d.images import load_images
-    from think3d.recon import ReconstructionSettings, SceneCache, cache_key, create_backend
-    from think3d.rl.data import build_training_set, missing_scenes, write_rows
+    from think3d.recon import create_backend
+    from think3d.rl.data import build_data
 
-    index, count = _shard(shard)
-    train_items = load_mindcube_table("MindCube_train.jsonl", data_dir)
-    # Every tinybench scene is held out, counted settings or not.
-    evaluation = load_mindcube_table("MindCube_tinybench.jsonl", data_dir, counted_only=False)
-    chosen = build_training_set(train_items, evaluation, size=size, seed=seed)
-    write_ids(
-        out / "train_ids.json",
-        chosen.samples,
-        seed=seed,
-        description=f"MindCube_train items without tinybench scenes ({chosen.excluded} "
-        f"of {chosen.pool} excluded)",
-    )
-    cache = SceneCache()
     reconstructor = create_backend(_backend_options(backend, weights, device, preset))
-    paths: dict[str, str | None] = {}
-    mine = chosen.samples[index::count]
     with _progress() as progress:
-        task = progress.add_task("scenes", total=len(chosen.samples))
-        for sample in chosen.samples:
-            images = load_images(list(sample.images))
-            key = cache_key(
-                images,
-                reconstructor.name,
-                reconstructor.weights_id,
-                ReconstructionSettings().to_json(),
-            )
-            if reconstruct_scenes and sample in mine and cache.get(key) is None:
-                from think3d.recon import reconstruct
-
-                reconstruct(images, reconstructor, cache=cache)
-            path = cache.path(key)
-            paths[sample.id] = str(path)
-            progress.advance(task)
-    rows = write_rows(out / "train.jsonl", chosen.samples, lambda s: paths[s.id])
-    missing = missing_scenes(rows)
+        bar = progress.add_task("scenes", total=size)
+        built = build_data(
+            out,
+            reconstructor,
+            data_dir=data_dir,
+            size=size,
+            seed=seed,
+            reconstruct=reconstruct_scenes,
+            shard=_shard(shard),
+            on_item=lambda: progress.advance(bar),
+        )
     output.print(
-        f"{len(rows)} training items ({chosen.excluded} excluded for sharing a scene "
-        f"with the evaluation pool) → {out / 'train.jsonl'}"
+        f"{len(built.rows)} training items ({built.training.excluded} excluded for sharing a "
+        f"scene with the evaluation pool) → {out / 'train.jsonl'}"
     )
-    if missing:
+    if built.missing:
         output.print(
-            f"[yellow]{len(missing)} scenes are not cached yet[/] (e.g. {missing[0]}): "
+            f"[yellow]{len(built.missing)} scenes are not cached yet[/] (e.g. {built.missing[0]}): "
             "run the other shards, or drop --no-reconstruct, before training"
         )
 

@@ -50,11 +50,26 @@ class ImagePart:
 
 @dataclass(frozen=True)
 class ToolCall:
-    """A tool call as the model wrote it; ``arguments`` is the raw JSON text."""
+    """A tool call as the model wrote it.
+
+    Args:
+        id: the call's id (the server's, or ours for calls read from text).
+        name: the tool's name (``""`` when it could not be read).
+        arguments: the arguments as JSON text, as recorded in trajectories.
+        decoded: the arguments already parsed from JSON, when the reader had to parse them
+            anyway (the text protocol's ``<tool_call>`` body); validation then uses them
+            instead of parsing ``arguments`` a second time.
+    """
 
     id: str
     name: str
     arguments: str
+    decoded: Any = field(default=None, compare=False, repr=False)
+
+    @property
+    def payload(self) -> Any:
+        """What to validate: the decoded arguments, else the raw JSON text."""
+        return self.arguments if self.decoded is None else self.decoded
 
 
 @dataclass(frozen=True)

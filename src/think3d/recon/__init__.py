@@ -6,7 +6,8 @@ Backends: ``pi3`` (our implementation of the Pi3 network, the paper's; CC BY-NC 
 imports its heavy dependencies only when created.
 """
 
-from typing import Any
+import importlib
+from typing import TYPE_CHECKING, Any
 
 from think3d.errors import MissingDependencyError
 from think3d.recon.api import Reconstruction, reconstruct
@@ -75,6 +76,27 @@ def _colmap(options: BackendOptions) -> Reconstructor:
     return ColmapReconstructor(threads=options.threads or 1)
 
 
+# The networks' loaders are public here too, but load lazily: they import PyTorch.
+_LAZY = {"load_pi3": "think3d.recon.pi3.weights", "load_da3": "think3d.recon.da3.weights"}
+
+if TYPE_CHECKING:
+    from think3d.recon.da3.weights import load_da3
+    from think3d.recon.pi3.weights import load_pi3
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        try:
+            value = getattr(importlib.import_module(_LAZY[name]), name)
+        except ImportError as exc:
+            raise MissingDependencyError(
+                f"{name} needs PyTorch ({exc.name} is missing): pip install 'think3d[recon]'"
+            ) from exc
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'think3d.recon' has no attribute {name!r}")
+
+
 register_backend("pi3", _pi3)
 register_backend("da3", _da3)
 register_backend("colmap", _colmap)
@@ -93,6 +115,8 @@ __all__ = [
     "create_backend",
     "default_backend",
     "default_cache_dir",
+    "load_da3",
+    "load_pi3",
     "pi3_target_size",
     "reconstruct",
     "register_backend",

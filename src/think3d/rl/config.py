@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, ToolSpec
+from think3d.agent.build import build_tool
+from think3d.agent.tool import RENDER_SIZE, ToolSpec
 from think3d.errors import InvalidInputError
 from think3d.limits import MAX_RENDER_SIDE, echo
 
@@ -170,7 +171,7 @@ class RLConfig:
 
     def tool(self) -> ToolSpec:
         """The render tool rollouts use (the evaluation's, with these views)."""
-        return RENDER_VIEW.with_views(self.views)
+        return build_tool(view_preset=self.views)
 
     @property
     def completion_budget(self) -> int:

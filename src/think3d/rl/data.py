@@ -17,11 +17,14 @@ from typing import Any
 
 from think3d._io import atomic_write_bytes
 from think3d._json import read_jsonl
-from think3d.bench.samples import Sample, seeded_subset
+from think3d.bench.samples import Sample, seeded_subset, write_ids
 from think3d.errors import InvalidInputError
+from think3d.recon.base import Reconstructor
 
 __all__ = [
+    "BuiltData",
     "TrainingSet",
+    "build_data",
     "build_training_set",
     "missing_scenes",
     "read_rows",
@@ -112,3 +115,67 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 def missing_scenes(rows: Sequence[dict[str, Any]]) -> list[str]:
     """Ids of rows whose precomputed scene file is absent (reported before training)."""
     return [row["id"] for row in rows if not row.get("scene") or not Path(row["scene"]).is_file()]
+
+
+@dataclass(frozen=True)
+class BuiltData:
+    """What :func:`build_data` wrote: the rows, the training set, and the ids of the rows whose
+    scene is not cached yet (another shard's, or ``reconstruct=False``)."""
+
+    rows: list[dict[str, Any]]
+    training: TrainingSet
+    missing: list[str]
+
+
+def build_data(
+    out: str | os.PathLike[str],
+    reconstructor: Reconstructor,
+    *,
+    data_dir: str | os.PathLike[str] | None = None,
+    size: int = 977,
+    seed: int = 0,
+    reconstruct: bool = True,
+    shard: tuple[int, int] = (0, 1),
+    on_item: Callable[[], None] | None = None,
+) -> BuiltData:
+    """What ``think3d rl build-data`` does: sample ``size`` MindCube training items without any
+    tinybench scene (counted settings or not), write ``train_ids.json`` and ``train.jsonl`` into
+    ``out``, and reconstruct this shard's scenes into the shared cache (``shard`` = (i, n):
+    every n-th item from i, so that n processes or GPUs split the work).
+
+    Every row names its scene's cache path, reconstructed by this shard or not, so that the
+    shards' rows agree; ``on_item`` is called after each item (progress bars).
+    """
+    from think3d.bench.datasets import load_mindcube_table
+    from think3d.images import load_images
+    from think3d.recon.api import reconstruct as reconstruct_scene
+    from think3d.recon.base import ReconstructionSettings
+    from think3d.recon.cache import SceneCache, cache_key
+
+    index, count = shard
+    folder = Path(out)
+    train_items = load_mindcube_table("MindCube_train.jsonl", data_dir)
+    # Every tinybench scene is held out, counted settings or not.
+    evaluation = load_mindcube_table("MindCube_tinybench.jsonl", data_dir, counted_only=False)
+    chosen = build_training_set(train_items, evaluation, size=size, seed=seed)
+    write_ids(
+        folder / "train_ids.json",
+        chosen.samples,
+        seed=seed,
+        description=f"MindCube_train items without tinybench scenes ({chosen.excluded} "
+        f"of {chosen.pool} excluded)",
+    )
+    cache = SceneCache()
+    settings = ReconstructionSettings()
+    mine = {s.id for s in chosen.samples[index::count]}
+    paths: dict[str, str] = {}
+    for sample in chosen.samples:
+        images = load_images(list(sample.images))
+        key = cache_key(images, reconstructor.name, reconstructor.weights_id, settings.to_json())
+        if reconstruct and sample.id in mine and cache.get(key) is None:
+            reconstruct_scene(images, reconstructor, settings=settings, cache=cache)
+        paths[sample.id] = str(cache.path(key))
+        if on_item is not None:
+            on_item()
+    rows = write_rows(folder / "train.jsonl", chosen.samples, lambda s: paths[s.id])
+    return BuiltData(rows, chosen, missing_scenes(rows))

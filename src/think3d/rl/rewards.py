@@ -18,12 +18,14 @@ from collections.abc import Sequence
 
 from think3d._json import parse_json
 from think3d._tags import tag_bodies
-from think3d.answers import answer_blocks, parse_choice
+from think3d.answers import DEFAULT_LETTERS, answer_blocks, parse_choice
 
 __all__ = ["accuracy_reward", "format_reward", "total_reward", "zero_view_penalty"]
 
 
-def accuracy_reward(final_text: str, answer: str, letters: Sequence[str] = "ABCD") -> float:
+def accuracy_reward(
+    final_text: str, answer: str, letters: Sequence[str] = DEFAULT_LETTERS
+) -> float:
     """1.0 when the single ``<answer>`` block holds the right letter.
 
     >>> accuracy_reward("I think so. <answer>B</answer>", "B")
@@ -52,7 +54,7 @@ def _is_tool_call_turn(text: str) -> bool:
     return not answer_blocks(text)
 
 
-def format_reward(turns: Sequence[str], letters: Sequence[str] = "ABCD") -> float:
+def format_reward(turns: Sequence[str], letters: Sequence[str] = DEFAULT_LETTERS) -> float:
     """1.0 when every turn but the last is a well-formed tool call and the last answers once.
 
     >>> format_reward(['<tool_call>{"name": "render_view", "arguments": {}}</tool_call>',
@@ -84,7 +86,7 @@ def total_reward(
     format_weight: float = 1.0,
     views: Sequence[dict[str, float]] = (),
     zero_view_weight: float = 0.0,
-    letters: Sequence[str] = "ABCD",
+    letters: Sequence[str] = DEFAULT_LETTERS,
 ) -> float:
     """``R_ans + λ_fmt R_fmt (+ optional zero-view penalty)`` for one rollout."""
     final = turns[-1] if turns else ""

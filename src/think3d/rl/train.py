@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d.agent.protocols import system_prompt, task_layout
+from think3d.answers import offered_letters
 from think3d.errors import InvalidInputError, MissingDependencyError
 from think3d.rl.config import RLConfig
 from think3d.rl.data import missing_scenes, read_rows
@@ -56,7 +57,7 @@ def build_dataset(rows: Sequence[dict[str, Any]], config: RLConfig) -> Any:
                 ],
                 "images": images,
                 "answer": row["answer"],
-                "letters": "".join(row.get("options") or "ABCD"),
+                "letters": "".join(offered_letters(row.get("options") or {})),
                 "scene": row["scene"] or "",
                 "id": row["id"],
             }
