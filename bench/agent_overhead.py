@@ -37,7 +37,10 @@ def main(episodes: int = 5) -> None:
     room = demo_room(620, 465)  # about 1M points
     images = [
         render_points(
-            room.points, room.colors, camera.resized(640, 480), options=RenderOptions(splat=1)
+            room.points,
+            room.colors,
+            camera.resized(640, 480),
+            render_options=RenderOptions(splat=1),
         ).image
         for camera in room.cameras
     ]

@@ -108,7 +108,15 @@ def main() -> None:
                 square = (size, size)
                 ours = median_ms(
                     functools.partial(
-                        render_view, scene, 2, mode, 45, 30, square, options=options, glyphs=glyphs
+                        render_view,
+                        scene,
+                        2,
+                        mode,
+                        45,
+                        30,
+                        square,
+                        render_options=options,
+                        glyphs=glyphs,
                     ),
                     args.repeats,
                 )

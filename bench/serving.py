@@ -90,7 +90,7 @@ def bench_serve(requests: int = 32) -> None:
 
     room = demo_room(320, 240)
     images = [
-        render_points(room.points, room.colors, c, options=RenderOptions(splat=1)).image
+        render_points(room.points, room.colors, c, render_options=RenderOptions(splat=1)).image
         for c in room.cameras
     ]
     parts = [{"type": "text", "text": "Where is the red cube? (A) left (B) right"}]

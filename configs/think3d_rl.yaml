@@ -5,7 +5,7 @@ output_dir: runs/rl/think3d
 tools: true
 max_renders: 3                     # paper: K = 3
 render_size: 512                   # ours: the evaluation's render size (same inputs as eval)
-views: ours                        # ours: the evaluation default; `paper` for Eq. 3/4 literally
+view_preset: ours                  # ours: the evaluation default; `paper` for Eq. 3/4 literally
 num_generations: 8                 # paper: 8 rollouts per step
 global_batch_size: 8               # paper: batch size 8 (completions over all GPUs; per-device derived)
 gradient_accumulation_steps: 4     # paper

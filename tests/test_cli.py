@@ -137,7 +137,9 @@ def test_render_with_paper_views_is_eq3_and_eq4(demo: Path):
     args = ["render", str(demo), "--camera", "2", "--mode", "global", "--azimuth", "30"]
     result = think3d(*args, "--views", "paper", "--size", "128", "-o", str(out), cwd=demo.parent)
     assert result.returncode == 0, result.stderr
-    expected = render_view(load_scene(demo), 2, "global", 30, 0, 128, view=ViewOptions.paper())
+    expected = render_view(
+        load_scene(demo), 2, "global", 30, 0, 128, view_options=ViewOptions.paper()
+    )
     with Image.open(out) as image:
         np.testing.assert_array_equal(np.asarray(image), expected.image)
     ours = render_view(load_scene(demo), 2, "global", 30, 0, 128)

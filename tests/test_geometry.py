@@ -110,11 +110,11 @@ def test_global_view_equals_paper_eq3_scene_rotation():
         rotation = global_scene_rotation(cam, azimuth, elevation)
         moved = zoom * (points - center) @ rotation.T + center
         literal = render_points(
-            moved.astype(np.float32), colors, cam, options=RenderOptions(splat=1)
+            moved.astype(np.float32), colors, cam, render_options=RenderOptions(splat=1)
         )
         view = global_camera(cam, center, azimuth, elevation, (80, 60), zoom=zoom)
         orbit = render_points(
-            points.astype(np.float32), colors, view.camera, options=RenderOptions(splat=1)
+            points.astype(np.float32), colors, view.camera, render_options=RenderOptions(splat=1)
         )
         # Same image up to float rounding at pixel borders.
         assert (literal.index == orbit.index).mean() > 0.995
@@ -159,7 +159,7 @@ def test_zoom_scales_the_distance_to_the_center():
 
 def test_zoom_in_makes_objects_larger(sense_scene):
     literal = ViewOptions(back_off=False)
-    wide = render_view(sense_scene, 1, "global", 0, 0, 128, view=literal, glyphs=False)
+    wide = render_view(sense_scene, 1, "global", 0, 0, 128, view_options=literal, glyphs=False)
     close = render_view(
         sense_scene,
         1,
@@ -167,7 +167,7 @@ def test_zoom_in_makes_objects_larger(sense_scene):
         0,
         0,
         128,
-        view=ViewOptions(back_off=False, zoom=1.5),
+        view_options=ViewOptions(back_off=False, zoom=1.5),
         glyphs=False,
     )
     from .conftest import AHEAD, color_mask
@@ -285,13 +285,13 @@ def test_paper_views_orbit_the_centroid_without_back_off():
     np.testing.assert_allclose(scene.centroid, scene.points.astype(np.float64).mean(axis=0))
     assert np.abs(scene.centroid - scene.center).max() > 1e-3  # mean and median differ here
     for mode in ("global", "ego"):
-        view = make_view(scene, 1, mode, 0.0, 0.0, 64, options=paper)
+        view = make_view(scene, 1, mode, 0.0, 0.0, 64, view_options=paper)
         np.testing.assert_allclose(view.camera.R, scene.camera(1).R, atol=1e-12)
         np.testing.assert_allclose(view.camera.t, scene.camera(1).t, atol=1e-12)
         np.testing.assert_allclose(view.camera.K, scene.camera(1).K, atol=1e-9)
         assert view.near is None  # no cutaway
     # A half orbit about the vertical axis through the centroid mirrors the camera's
     # horizontal position through the centroid and keeps its height.
-    half = make_view(scene, 1, "global", 180.0, 0.0, 64, options=paper)
+    half = make_view(scene, 1, "global", 180.0, 0.0, 64, view_options=paper)
     t, c = scene.camera(1).t, scene.centroid
     np.testing.assert_allclose(half.camera.t, [2 * c[0] - t[0], t[1], 2 * c[2] - t[2]], atol=1e-9)

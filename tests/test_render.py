@@ -42,7 +42,7 @@ def test_kernel_matches_reference_pixel_for_pixel(seed: int, splat: int, point_s
     points[1::7] = points[::7][: len(points[1::7])]
     camera = camera_at_origin(71, 53)
     options = RenderOptions(splat=splat, point_size=point_size or None, max_splat=7)
-    result = render_points(points, colors, camera, options=options)
+    result = render_points(points, colors, camera, render_options=options)
     image, index = reference_render(
         points, colors, camera, splat=splat, point_size=point_size, max_splat=7
     )
@@ -71,7 +71,7 @@ def test_splat_covers_a_square_of_the_given_side(splat: int):
         np.array([[0, 0, 3.0]], np.float32),
         np.array([[9, 9, 9]], np.uint8),
         camera,
-        options=RenderOptions(splat=splat),
+        render_options=RenderOptions(splat=splat),
     )
     rows, cols = np.nonzero(result.mask)
     assert result.mask.sum() == splat * splat
@@ -99,7 +99,9 @@ def test_points_behind_the_camera_and_outside_the_fov_are_culled():
 def test_degenerate_clouds_give_a_valid_background_image(points: np.ndarray):
     camera = camera_at_origin(33, 17)
     colors = np.full((len(points), 3), 77, np.uint8)
-    result = render_points(points, colors, camera, options=RenderOptions(background=(10, 20, 30)))
+    result = render_points(
+        points, colors, camera, render_options=RenderOptions(background=(10, 20, 30))
+    )
     assert result.image.shape == (17, 33, 3) and result.image.dtype == np.uint8
     assert (result.image[~result.mask] == (10, 20, 30)).all()
     assert result.mask.sum() == (9 if len(points) == 1 else 0)
@@ -162,8 +164,8 @@ def test_rgbd_round_trip_reproduces_the_input_image():
         0,
         0,
         (120, 90),
-        view=ViewOptions(back_off=False),
-        options=RenderOptions(splat=1),
+        view_options=ViewOptions(back_off=False),
+        render_options=RenderOptions(splat=1),
         glyphs=False,
     )
     valid = np.isfinite(depth)  # pixels that saw a surface
@@ -182,8 +184,8 @@ def test_rgbd_round_trip_reproduces_the_input_image():
         0,
         0,
         (120, 90),
-        view=ViewOptions(ego_fov_deg=None),
-        options=RenderOptions(splat=1),
+        view_options=ViewOptions(ego_fov_deg=None),
+        render_options=RenderOptions(splat=1),
     )
     np.testing.assert_array_equal(ego.image, result.image)
 
@@ -198,7 +200,15 @@ def test_depth_dependent_splats_close_holes_when_zooming_in():
     holes = {
         name: hole_fraction(
             render_view(
-                scene, 1, "global", 0, 0, (96, 72), view=view, options=options, glyphs=False
+                scene,
+                1,
+                "global",
+                0,
+                0,
+                (96, 72),
+                view_options=view,
+                render_options=options,
+                glyphs=False,
             )
         )
         for name, options in {
@@ -221,7 +231,7 @@ def test_point_size_auto_needs_a_scene():
             np.zeros((1, 3)),
             np.zeros((1, 3), np.uint8),
             camera_at_origin(),
-            options=RenderOptions(point_size="auto"),
+            render_options=RenderOptions(point_size="auto"),
         )
 
 

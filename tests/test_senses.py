@@ -123,7 +123,7 @@ def test_zero_angles_with_paper_literal_options_is_the_anchor_view(sense_scene, 
     from think3d import ViewOptions
 
     literal = ViewOptions(back_off=False, ego_fov_deg=None)
-    result = render_view(sense_scene, 2, mode, 0, 0, 96, view=literal, glyphs=False)
+    result = render_view(sense_scene, 2, mode, 0, 0, 96, view_options=literal, glyphs=False)
     camera = sense_scene.camera(2)
     np.testing.assert_allclose(result.camera.R, camera.R, atol=1e-12)
     np.testing.assert_allclose(result.camera.t, camera.t, atol=1e-12)

@@ -43,7 +43,6 @@ __all__ = [
     "global_scene_rotation",
     "look_at",
     "make_view",
-    "make_view_from",
     "output_size",
     "scene_anchor",
     "validate_angles",
@@ -382,45 +381,31 @@ def _back_off_distance(camera: Camera, points_world: np.ndarray, fraction: float
 
 def make_view(
     scene: Scene,
-    camera: int,
+    camera: int | Camera,
     mode: ViewMode,
     azimuth: float,
     elevation: float,
     size: int | tuple[int, int] = 512,
     *,
-    options: ViewOptions | None = None,
+    view_options: ViewOptions | None = None,
 ) -> View:
     """The view of a ``render_view(camera, mode, azimuth, elevation)`` call.
 
     Args:
         scene: the reconstructed scene.
-        camera: 1-based number of the anchor camera.
+        camera: the anchor: an input camera's number (counted from 1) or a camera of its own
+            (e.g. :func:`scene_anchor`).
         mode: ``"global"`` (orbit the scene center) or ``"ego"`` (turn in place).
         azimuth: degrees in [−180, 180].
         elevation: degrees in [−90, 90].
         size: the output's long side (aspect of the anchor camera) or ``(width, height)``.
-        options: see :class:`ViewOptions`.
+        view_options: see :class:`ViewOptions`.
 
     Raises:
         InvalidInputError: unknown mode, camera number or out-of-range angle.
     """
-    return make_view_from(
-        scene, scene.camera(camera), mode, azimuth, elevation, size, options=options
-    )
-
-
-def make_view_from(
-    scene: Scene,
-    anchor: Camera,
-    mode: ViewMode,
-    azimuth: float,
-    elevation: float,
-    size: int | tuple[int, int] = 512,
-    *,
-    options: ViewOptions | None = None,
-) -> View:
-    """:func:`make_view` with any anchor camera (e.g. :func:`scene_anchor`)."""
-    options = options or ViewOptions()
+    anchor = camera if isinstance(camera, Camera) else scene.camera(camera)
+    options = view_options or ViewOptions()
     azimuth, elevation = validate_angles(azimuth, elevation)
     dims = _size(anchor, size)
     if mode == "ego":

@@ -29,7 +29,7 @@ from PIL import Image, ImageDraw, ImageFont
 from think3d import _kernels
 from think3d._checks import check_array
 from think3d.errors import InvalidInputError
-from think3d.geometry import ViewMode, ViewOptions, make_view_from
+from think3d.geometry import ViewMode, ViewOptions, make_view
 from think3d.scene import Camera, Scene
 
 __all__ = [
@@ -38,7 +38,6 @@ __all__ = [
     "RenderResult",
     "render_points",
     "render_view",
-    "render_view_from",
 ]
 
 RGB = tuple[int, int, int]
@@ -152,7 +151,7 @@ def render_points(
     colors: np.ndarray,
     camera: Camera,
     *,
-    options: RenderOptions | None = None,
+    render_options: RenderOptions | None = None,
 ) -> RenderResult:
     """Draw a colored point cloud with a pinhole camera.
 
@@ -160,12 +159,12 @@ def render_points(
         points_world: ``(N, 3)`` float32 (other floats are converted); N may be 0.
         colors: ``(N, 3)`` uint8 RGB.
         camera: the camera; the output is ``camera.height`` x ``camera.width``.
-        options: see :class:`RenderOptions`.
+        render_options: see :class:`RenderOptions`.
 
     Returns:
         A :class:`RenderResult` without labels.
     """
-    options = options or RenderOptions()
+    options = render_options or RenderOptions()
     dims: dict[str, int] = {}
     points_world = check_array("points_world", points_world, ("N", 3), dims=dims, finite=False)
     colors = check_array("colors", colors, ("N", 3), dims=dims)
@@ -246,27 +245,29 @@ def _render(
 
 def render_view(
     scene: Scene,
-    camera: int,
+    camera: int | Camera,
     mode: ViewMode,
     azimuth: float = 0.0,
     elevation: float = 0.0,
     size: int | tuple[int, int] = 512,
     *,
-    view: ViewOptions | None = None,
-    options: RenderOptions | None = None,
+    view_options: ViewOptions | None = None,
+    render_options: RenderOptions | None = None,
     glyphs: bool | None = None,
 ) -> RenderResult:
     """Render the Think3D tool's view of a scene.
 
     Args:
         scene: the reconstructed scene.
-        camera: 1-based anchor camera number.
+        camera: the anchor: an input camera's number (counted from 1; its glyph is
+            highlighted), or a camera of its own, such as :func:`~think3d.geometry.scene_anchor`
+            (Table 3 row 1; no glyph highlighted).
         mode: ``"global"`` or ``"ego"``, see :mod:`think3d.geometry` for the angle senses.
         azimuth: degrees in [−180, 180]; global: > 0 views from further right; ego: turns right.
         elevation: degrees in [−90, 90]; global: > 0 views from above; ego: looks up.
         size: the long side in pixels (anchor aspect), or ``(width, height)``.
-        view: how the view camera is built (zoom, back-off, ego field of view).
-        options: how points are drawn; default ``RenderOptions(point_size="auto")``.
+        view_options: how the view camera is built (zoom, back-off, ego field of view).
+        render_options: how points are drawn; default ``RenderOptions(point_size="auto")``.
         glyphs: draw every input camera as a numbered frustum; default: on for global views,
             off for ego views. Glyphs are drawn on top of the points (not occluded), so every
             camera stays findable even behind a wall.
@@ -274,40 +275,12 @@ def render_view(
     Returns:
         A :class:`RenderResult`; ``labels`` lists the drawn camera numbers and their boxes.
     """
-    return render_view_from(
-        scene,
-        scene.camera(camera),
-        mode,
-        azimuth,
-        elevation,
-        size,
-        view=view,
-        options=options,
-        glyphs=glyphs,
-        anchor_number=camera,
-    )
-
-
-def render_view_from(
-    scene: Scene,
-    anchor: Camera,
-    mode: ViewMode,
-    azimuth: float = 0.0,
-    elevation: float = 0.0,
-    size: int | tuple[int, int] = 512,
-    *,
-    view: ViewOptions | None = None,
-    options: RenderOptions | None = None,
-    glyphs: bool | None = None,
-    anchor_number: int | None = None,
-) -> RenderResult:
-    """:func:`render_view` from any anchor camera; ``anchor_number`` is highlighted."""
-    options = options or _VIEW_DEFAULTS
-    view_spec = make_view_from(scene, anchor, mode, azimuth, elevation, size, options=view)
-    render_camera = view_spec.camera
+    options = render_options or _VIEW_DEFAULTS
+    view = make_view(scene, camera, mode, azimuth, elevation, size, view_options=view_options)
+    render_camera = view.camera
     near = options.near if options.near is not None else 1e-3 * scene.radius
-    if view_spec.near is not None:
-        near = max(near, view_spec.near)
+    if view.near is not None:  # a backed-off global view cuts away what lies in front
+        near = max(near, view.near)
     point_size = options.point_size
     if point_size == "auto":
         point_size = _AUTO_POINT_SIZE * scene.point_spacing
@@ -320,7 +293,8 @@ def render_view_from(
         float(point_size) if point_size is not None else 0.0,
     )
     if glyphs if glyphs is not None else mode == "global":
-        labels = draw_camera_glyphs(result.image, scene, render_camera, anchor=anchor_number)
+        highlight = None if isinstance(camera, Camera) else int(camera)
+        labels = draw_camera_glyphs(result.image, scene, render_camera, anchor=highlight)
         result = RenderResult(
             image=result.image,
             depth=result.depth,

@@ -25,7 +25,7 @@ def room_images(room) -> list[np.ndarray]:
     from think3d.render import RenderOptions, render_points
 
     return [
-        render_points(room.points, room.colors, camera, options=RenderOptions(splat=1)).image
+        render_points(room.points, room.colors, camera, render_options=RenderOptions(splat=1)).image
         for camera in room.cameras
     ]
 

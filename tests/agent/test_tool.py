@@ -131,7 +131,7 @@ def test_table3_rows_are_cumulative_presets_of_the_one_tool():
 
 
 def test_every_sentence_the_model_reads_fits_its_views():
-    ours, paper = RENDER_VIEW, RENDER_VIEW.with_views("paper")
+    ours, paper = RENDER_VIEW, RENDER_VIEW.with_view_preset("paper")
     assert "reproduces the anchor camera's own view" not in ours.description
     assert "backs away" in ours.description and "110°" in ours.description
     assert "reproduces the anchor camera's own view" in paper.description

@@ -252,11 +252,11 @@ def test_rl_prompts_are_the_evaluations_first_messages(tmp_path: Path):
 def test_rl_views_reach_the_environment_and_its_schema():
     from think3d.rl.environment import environment_class
 
-    config = RLConfig(views="paper")
-    assert config.tool().views == "paper"
+    config = RLConfig(view_preset="paper")
+    assert config.tool().view_preset == "paper"
     env = environment_class(config.tool())()
-    assert env._tool.views == "paper"
+    assert env._tool.view_preset == "paper"
     assert "centroid" in type(env).render_view.__doc__
     assert "backs away" in environment_class(RLConfig().tool()).render_view.__doc__
-    with pytest.raises(InvalidInputError, match="views"):
-        RLConfig(views="literal")
+    with pytest.raises(InvalidInputError, match="view_preset"):
+        RLConfig(view_preset="literal")

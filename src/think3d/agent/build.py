@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 from think3d.agent.episode import Episode, Task
 from think3d.agent.loop import Policy, PolicyName, Think3DAgent
 from think3d.agent.scene_source import SceneSource
-from think3d.agent.tool import RENDER_VIEW, Ablation, ToolSpec, ViewsName
+from think3d.agent.tool import RENDER_VIEW, Ablation, ToolSpec, ViewPreset
 from think3d.answers import lettered
 from think3d.errors import InvalidInputError
 from think3d.images import ImageInput, load_inputs
@@ -26,10 +26,10 @@ from think3d.scene import Scene
 __all__ = ["AgentSettings", "ask_question", "build_agent", "build_tool"]
 
 
-def build_tool(ablation: Ablation | None = None, view_preset: ViewsName = "ours") -> ToolSpec:
+def build_tool(ablation: Ablation | None = None, view_preset: ViewPreset = "ours") -> ToolSpec:
     """The render tool: a Table 3 row (``None``: the full tool) with ``ours`` or ``paper``
     views. Evaluation and RL both take their tool from here."""
-    return RENDER_VIEW.ablated(ablation).with_views(view_preset)
+    return RENDER_VIEW.ablated(ablation).with_view_preset(view_preset)
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class AgentSettings:
     protocol: ProtocolName | None = None
     max_renders: int = 3
     max_images: int | None = None
-    view_preset: ViewsName = "ours"
+    view_preset: ViewPreset = "ours"
     ablation: Ablation | None = None
     backend: BackendOptions | None = field(default_factory=BackendOptions)
 

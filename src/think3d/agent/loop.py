@@ -84,7 +84,7 @@ class Think3DAgent:
         render_size: long side of renders in pixels (the same default as RL).
         policy: exploration policy.
         tool: the render tool: one of its Table 3 rows (``RENDER_VIEW.ablated("table3-row3")``)
-            and its views (``RENDER_VIEW.with_views("paper")``).
+            and its view preset (``RENDER_VIEW.with_view_preset("paper")``).
         render_options: how points are drawn.
         reconstructor: what :meth:`scene_for` reconstructs a task's images with (``None``: the
             caller gives every scene, or the policy never renders).
@@ -151,7 +151,7 @@ class Think3DAgent:
                 "max_turns": self._turn_cap(),
                 "max_images": self.max_images,
                 "render_size": self.render_size,
-                "views": self.tool.views,
+                "view_preset": self.tool.view_preset,
                 "ablation": self.tool.ablation,
             },
         )

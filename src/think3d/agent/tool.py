@@ -19,23 +19,23 @@ from think3d.geometry import (
     ELEVATION_RANGE,
     ViewMode,
     ViewOptions,
-    make_view_from,
+    make_view,
     scene_anchor,
 )
 from think3d.limits import MAX_ARGUMENT_CHARS, echo
-from think3d.render import RenderOptions, RenderResult, render_view_from
+from think3d.render import RenderOptions, RenderResult, render_view
 from think3d.scene import Camera, Scene
 
 __all__ = [
     "ABLATIONS",
     "RENDER_SIZE",
     "RENDER_VIEW",
-    "VIEWS",
+    "VIEW_PRESETS",
     "Ablation",
     "RenderArgs",
     "ToolError",
     "ToolSpec",
-    "ViewsName",
+    "ViewPreset",
     "caption",
     "refusal",
     "render_tool_view",
@@ -47,8 +47,8 @@ RENDER_SIZE = 512
 
 Ablation = Literal["table3-row1", "table3-row2", "table3-row3", "table3-row4"]
 ABLATIONS: tuple[Ablation, ...] = ("table3-row1", "table3-row2", "table3-row3", "table3-row4")
-ViewsName = Literal["ours", "paper"]
-VIEWS: tuple[ViewsName, ...] = ("ours", "paper")
+ViewPreset = Literal["ours", "paper"]
+VIEW_PRESETS: tuple[ViewPreset, ...] = ("ours", "paper")
 _MODE_TEXT = {
     "global": "'global': the whole scene seen from around its center;",
     "ego": "'ego': stand at the camera and turn the head.",
@@ -70,9 +70,9 @@ class ToolSpec:
         camera_choice: the model picks the anchor camera (else camera 1 is the anchor).
         anchor: ``"camera"`` (views are anchored at an input camera) or ``"scene"`` (at a
             frame of the scene's own, :func:`~think3d.geometry.scene_anchor`).
-        views: ``"ours"`` (global views back off to fit the scene and cut away what is in front;
-            ego views see a 110° field of view) or ``"paper"`` (Eq. 3 about the centroid, no
-            back-off; Eq. 4 with the anchor's own intrinsics).
+        view_preset: ``"ours"`` (global views back off to fit the scene and cut away what is
+            in front; ego views see a 110° field of view) or ``"paper"`` (Eq. 3 about the
+            centroid, no back-off; Eq. 4 with the anchor's own intrinsics).
 
     The paper's Table 3 rows are cumulative presets (:meth:`ablated`): row 1, 3D
     reconstruction only (``anchor="scene"``, global views, no camera argument); row 2, + the
@@ -83,11 +83,13 @@ class ToolSpec:
     modes: tuple[ViewMode, ...] = ("global", "ego")
     camera_choice: bool = True
     anchor: Literal["camera", "scene"] = "camera"
-    views: ViewsName = "ours"
+    view_preset: ViewPreset = "ours"
 
     def __post_init__(self) -> None:
-        if self.views not in VIEWS:
-            raise InvalidInputError(f"views: {self.views!r}; use one of {', '.join(VIEWS)}")
+        if self.view_preset not in VIEW_PRESETS:
+            raise InvalidInputError(
+                f"view preset: {self.view_preset!r}; use one of {', '.join(VIEW_PRESETS)}"
+            )
         if not self.modes or any(mode not in ("global", "ego") for mode in self.modes):
             raise InvalidInputError(f"modes: {self.modes!r}; use 'global' and/or 'ego'")
         if self.anchor == "scene" and (self.camera_choice or "ego" in self.modes):
@@ -114,26 +116,26 @@ class ToolSpec:
             raise InvalidInputError(f"ablation: {ablation!r}; use one of {', '.join(ABLATIONS)}")
         return replace(self, **rows[ablation])
 
-    def with_views(self, views: str) -> ToolSpec:
+    def with_view_preset(self, view_preset: ViewPreset) -> ToolSpec:
         """This tool with ``"ours"`` or ``"paper"`` views."""
-        return replace(self, views=views)  # type: ignore[arg-type]
+        return replace(self, view_preset=view_preset)
 
     @property
     def view_options(self) -> ViewOptions:
-        return ViewOptions.paper() if self.views == "paper" else ViewOptions()
+        return ViewOptions.paper() if self.view_preset == "paper" else ViewOptions()
 
     @property
     def ablation(self) -> Ablation | None:
         """The Table 3 row this tool is, or ``None`` for a tool that is none of them."""
         for row in ABLATIONS:
-            if replace(self.ablated(row), views=self.views) == self:
+            if replace(self.ablated(row), view_preset=self.view_preset) == self:
                 return row
         return None
 
     def sentences(self) -> list[str]:
         """What the tool does, one true sentence per behaviour (description and system prompt)."""
         ego = "ego" in self.modes
-        paper = self.views == "paper"
+        paper = self.view_preset == "paper"
         if self.anchor == "scene":
             lines = [
                 "Views are anchored at a viewpoint fixed to the scene, not to any input camera: "
@@ -422,20 +424,19 @@ def render_tool_view(
     render_options: RenderOptions | None = None,
 ) -> tuple[RenderResult, str]:
     """Execute a validated call: the render and its caption (the agent loop and RL alike)."""
+    anchor = _anchor(spec, scene, args)
     text = caption(number, args)
-    anchor, highlight = _anchor(spec, scene, args)
-    if highlight is None:
+    if isinstance(anchor, Camera):  # Table 3 row 1: no input camera is the anchor
         text = text.replace(f"camera {args.camera}", "default viewpoint")
-    result = render_view_from(
+    result = render_view(
         scene,
         anchor,
         args.mode,
         args.azimuth,
         args.elevation,
         size,
-        view=spec.view_options,
-        options=render_options,
-        anchor_number=highlight,
+        view_options=spec.view_options,
+        render_options=render_options,
     )
     return result, text
 
@@ -445,15 +446,20 @@ def tool_view_camera(
 ) -> Camera:
     """The virtual camera a validated call renders from, without rendering it (viewers that
     draw many requested viewpoints)."""
-    anchor, _ = _anchor(spec, scene, args)
-    return make_view_from(
-        scene, anchor, args.mode, args.azimuth, args.elevation, size, options=spec.view_options
-    ).camera
+    anchor = _anchor(spec, scene, args)
+    view = make_view(
+        scene,
+        anchor,
+        args.mode,
+        args.azimuth,
+        args.elevation,
+        size,
+        view_options=spec.view_options,
+    )
+    return view.camera
 
 
-def _anchor(spec: ToolSpec, scene: Scene, args: RenderArgs) -> tuple[Camera, int | None]:
-    """The anchor camera of a call and the number to highlight (none for Table 3 row 1, which
-    anchors at the scene's own frame)."""
-    if spec.anchor == "scene":
-        return scene_anchor(scene), None
-    return scene.camera(args.camera), args.camera
+def _anchor(spec: ToolSpec, scene: Scene, args: RenderArgs) -> int | Camera:
+    """The anchor of a call: the chosen camera's number, or, for Table 3 row 1 (anchored at the
+    scene's own frame), that frame's camera."""
+    return scene_anchor(scene) if spec.anchor == "scene" else args.camera

@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 # importing think3d.agent would load numpy for `think3d --help`. test_cli checks they equal
 # the library's.
 PolicyName = Literal["think3d", "no-tools", "self-refine", "fixed", "random"]
-ViewsName = Literal["ours", "paper"]
+ViewPreset = Literal["ours", "paper"]
 ProtocolName = Literal["native", "text"]
 Ablation = Literal["table3-row1", "table3-row2", "table3-row3", "table3-row4"]
 Dtype = Literal["auto", "fp32", "bf16"]
@@ -70,7 +70,8 @@ PolicyOption = Annotated[
     typer.Option(help="think3d (the tool), or a baseline: no-tools, self-refine, fixed, random."),
 ]
 ViewsOption = Annotated[
-    ViewsName, typer.Option(help="'ours' or 'paper' (Eq. 3 about the mean, no back-off; Eq. 4).")
+    ViewPreset,
+    typer.Option("--views", help="'ours' or 'paper' (Eq. 3 about the mean, no back-off; Eq. 4)."),
 ]
 ProtocolOption = Annotated[
     ProtocolName | None,
@@ -158,25 +159,17 @@ def _agent_settings(
     return AgentSettings(model=model, timeout=timeout, backend=backend, **options)
 
 
-def _view_options(views: str, zoom: float, back_off: bool, fov: float) -> ViewOptions:
+def _view_options(view_preset: str, zoom: float, back_off: bool, fov: float) -> ViewOptions:
     """``--views paper`` is the paper's Eq. 3/4 exactly; ``ours`` takes the fine options."""
     from think3d.geometry import ViewOptions
 
-    if views == "paper":
+    if view_preset == "paper":
         if fov != 110.0:
             raise Think3DError("--views paper keeps the anchor's intrinsics; drop --fov")
         return ViewOptions.paper(zoom=zoom)  # no back-off, whatever --back-off says
-    if views != "ours":
-        raise Think3DError(f"--views: {views!r}; use 'ours' or 'paper'")
+    if view_preset != "ours":
+        raise Think3DError(f"--views: {view_preset!r}; use 'ours' or 'paper'")
     return ViewOptions(zoom=zoom, back_off=back_off, ego_fov_deg=fov)
-
-
-def _tool(ablation: str | None, views: str):
-    """The render tool of ``--ablation`` (a Table 3 row) and ``--views`` (both validated by
-    ``ToolSpec``: an unknown name is a one-line error)."""
-    from think3d.agent.tool import RENDER_VIEW
-
-    return RENDER_VIEW.ablated(ablation).with_views(views)
 
 
 def _check_finite(*, positive: bool = False, **values: float) -> None:

@@ -50,7 +50,7 @@ def ask(
     ] = None,
     max_renders: Annotated[int, typer.Option(min=0, max=64, help="Render budget K.")] = 3,
     policy: PolicyOption = "think3d",
-    views: ViewsOption = "ours",
+    view_preset: ViewsOption = "ours",
     protocol: ProtocolOption = None,
     backend: BackendOption = None,
     preset: PresetOption = "small",
@@ -71,7 +71,7 @@ def ask(
         policy=policy,
         protocol=protocol,
         max_renders=max_renders,
-        view_preset=views,
+        view_preset=view_preset,
         backend=_backend_options(backend, weights, device, preset),
     )
     if not question:

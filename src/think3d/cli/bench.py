@@ -82,7 +82,7 @@ def evaluate(
     temperature: Annotated[float, typer.Option(help="Sampling temperature.")] = 0.0,
     concurrency: Annotated[int, typer.Option(min=1, max=1024, help="Episodes in flight.")] = 8,
     ablation: AblationOption = None,
-    views: ViewsOption = "ours",
+    view_preset: ViewsOption = "ours",
     max_renders: Annotated[
         int,
         typer.Option(
@@ -126,7 +126,7 @@ def evaluate(
             policy=policy,
             protocol=protocol,
             max_renders=max_renders,
-            view_preset=views,
+            view_preset=view_preset,
             ablation=ablation,
             backend=_backend_options(backend, weights, device, preset),
         ),

@@ -38,9 +38,11 @@ def render(
         int, typer.Option(min=16, max=MAX_RENDER_SIDE, help="Long side of the output in pixels.")
     ] = 512,
     zoom: Annotated[float, typer.Option(help="Global mode: scene scale s (> 1 zooms in).")] = 1.0,
-    views: Annotated[
+    view_preset: Annotated[
         str,
-        typer.Option(help="'ours' (back-off, 110° ego) or 'paper' (Eq. 3 about the mean, Eq. 4)."),
+        typer.Option(
+            "--views", help="'ours' (back-off, 110° ego) or 'paper' (Eq. 3 about the mean, Eq. 4)."
+        ),
     ] = "ours",
     back_off: Annotated[
         bool, typer.Option(help="Our views: back the camera off until the scene fits.")
@@ -65,8 +67,8 @@ def render(
         azimuth,
         elevation,
         size,
-        view=_view_options(views, zoom, back_off, fov),
-        options=RenderOptions(splat=splat, point_size="auto"),
+        view_options=_view_options(view_preset, zoom, back_off, fov),
+        render_options=RenderOptions(splat=splat, point_size="auto"),
         glyphs=glyphs,
     )
     elapsed = time.perf_counter() - started
@@ -123,11 +125,11 @@ def demo_scene(
     from think3d.synthetic import demo_room_views
 
     with console.status("ray-casting the demo room"):
-        scene, views = demo_room_views(width, height)
+        scene, photos = demo_room_views(width, height)
     scene.save(output_path)
-    for number, view in enumerate(views, start=1):
+    for number, photo in enumerate(photos, start=1):
         if images is not None:
-            save_image(view, images / f"image_{number}.png")
+            save_image(photo, images / f"image_{number}.png")
     output.print(
         f"[green]wrote[/] {output_path}  ({scene.num_points:,} points, {scene.num_cameras} cameras)"
     )
@@ -189,7 +191,13 @@ def warmup() -> None:
     # Every kernel variant: global views with glyphs, ego views, fixed and depth-scaled splats.
     for mode, splat, size in (("global", 3, 64), ("ego", 1, 48), ("global", 1, 32)):
         render_view(
-            scene, 1, mode, 30.0, 20.0, size, options=RenderOptions(splat=splat, point_size="auto")
+            scene,
+            1,
+            mode,
+            30.0,
+            20.0,
+            size,
+            render_options=RenderOptions(splat=splat, point_size="auto"),
         )
     output.print(f"[green]render kernels ready[/] ({time.perf_counter() - started:.1f} s)")
 

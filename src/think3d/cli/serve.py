@@ -74,7 +74,7 @@ def serve(
     max_renders: Annotated[int, typer.Option(min=0, max=64, help="Render budget K.")] = 3,
     policy: PolicyOption = "think3d",
     protocol: ProtocolOption = None,
-    views: ViewsOption = "ours",
+    view_preset: ViewsOption = "ours",
     backend: BackendOption = None,
     preset: PresetOption = "small",
     weights: WeightsOption = None,
@@ -102,7 +102,7 @@ def serve(
             policy=policy,
             protocol=protocol,
             max_renders=max_renders,
-            view_preset=views,
+            view_preset=view_preset,
             backend=_backend_options(backend, weights, device, preset),
         )
     )

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d.agent.build import build_tool
-from think3d.agent.tool import RENDER_SIZE, ToolSpec
+from think3d.agent.tool import RENDER_SIZE, ToolSpec, ViewPreset
 from think3d.errors import InvalidInputError
 from think3d.limits import MAX_RENDER_SIDE, echo
 
@@ -90,7 +90,7 @@ class RLConfig:
         tools: ``False`` is the "standard GRPO" baseline (same data, no tool).
         max_renders: the budget K.
         render_size: long side of renders in pixels (the evaluation's, by default).
-        views: ``"ours"`` or ``"paper"`` (as ``think3d eval --views``).
+        view_preset: ``"ours"`` or ``"paper"`` views (as ``think3d eval --views``).
         num_generations: rollouts per prompt (GRPO group size).
         global_batch_size: completions per micro-step over all processes.
         gradient_accumulation_steps: micro-steps per optimizer step.
@@ -117,7 +117,7 @@ class RLConfig:
     tools: bool = True
     max_renders: int = 3
     render_size: int = RENDER_SIZE
-    views: str = "ours"
+    view_preset: ViewPreset = "ours"
     num_generations: int = 8
     global_batch_size: int = 8
     gradient_accumulation_steps: int = 4
@@ -171,7 +171,7 @@ class RLConfig:
 
     def tool(self) -> ToolSpec:
         """The render tool rollouts use (the evaluation's, with these views)."""
-        return build_tool(view_preset=self.views)
+        return build_tool(view_preset=self.view_preset)
 
     @property
     def completion_budget(self) -> int:
@@ -250,6 +250,11 @@ def _check_types(config: RLConfig) -> None:
         allowed = typing.get_args(hint) if union else (hint,)
         if value is None and type(None) in allowed:
             continue
+        if typing.get_origin(hint) is typing.Literal:
+            if value not in typing.get_args(hint):
+                choices = ", ".join(repr(choice) for choice in typing.get_args(hint))
+                raise InvalidInputError(f"{spec.name}: {echo(value)}; use one of {choices}")
+            continue
         if isinstance(value, bool) and bool not in allowed:
             ok = False  # True is an int to Python, not to a config
         elif float in allowed and isinstance(value, int | float):
@@ -287,6 +292,10 @@ def load_config(path: str | os.PathLike[str] | None = None, **overrides: Any) ->
             raise InvalidInputError(f"{path}: every setting's name must be text")
     values.update({k: v for k, v in overrides.items() if v is not None})
     known = {f.name for f in dataclasses.fields(RLConfig)}
+    if "views" in values:
+        raise InvalidInputError(
+            f"{path or 'config'}: 'views' is now 'view_preset' (ours or paper); rename the key"
+        )
     if "per_device_train_batch_size" in values:
         raise InvalidInputError(
             f"{path or 'config'}: per_device_train_batch_size is derived now; set "

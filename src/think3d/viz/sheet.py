@@ -12,7 +12,7 @@ from think3d.geometry import ViewMode, ViewOptions
 from think3d.render import RenderOptions, render_view
 from think3d.scene import Scene
 
-__all__ = ["CANONICAL_VIEWS", "CanonicalView", "caption", "contact_sheet"]
+__all__ = ["CANONICAL_VIEWS", "CanonicalView", "contact_sheet"]
 
 
 @dataclass(frozen=True)
@@ -23,6 +23,10 @@ class CanonicalView:
     mode: ViewMode
     azimuth: float
     elevation: float
+
+    def label(self, camera: int) -> str:
+        """``camera 2 · ego right (60°, 0°)``: camera, view name, (azimuth, elevation)."""
+        return f"camera {camera} · {self.name} ({self.azimuth:g}°, {self.elevation:g}°)"
 
 
 CANONICAL_VIEWS: tuple[CanonicalView, ...] = (
@@ -35,17 +39,12 @@ CANONICAL_VIEWS: tuple[CanonicalView, ...] = (
 )
 
 
-def caption(camera: int, view: CanonicalView) -> str:
-    """``camera 2 · ego right (60°, 0°)``: camera, view name, (azimuth, elevation)."""
-    return f"camera {camera} · {view.name} ({view.azimuth:g}°, {view.elevation:g}°)"
-
-
 def contact_sheet(
     scene: Scene,
     *,
     tile: int = 256,
     cameras: Sequence[int] | None = None,
-    views: Sequence[CanonicalView] = CANONICAL_VIEWS,
+    canonical_views: Sequence[CanonicalView] = CANONICAL_VIEWS,
     view_options: ViewOptions | None = None,
     render_options: RenderOptions | None = None,
     on_tile: Callable[[], None] | None = None,
@@ -56,7 +55,7 @@ def contact_sheet(
         scene: the scene.
         tile: long side of each view in pixels.
         cameras: 1-based camera numbers, one row each; default: every camera.
-        views: the columns.
+        canonical_views: the columns.
         view_options: passed to :func:`~think3d.render.render_view`.
         render_options: passed to :func:`~think3d.render.render_view`.
         on_tile: called after each tile (progress bars).
@@ -69,7 +68,7 @@ def contact_sheet(
     rows = []
     for number in cameras or range(1, scene.num_cameras + 1):
         tiles = []
-        for view in views:
+        for view in canonical_views:
             result = render_view(
                 scene,
                 number,
@@ -77,12 +76,10 @@ def contact_sheet(
                 view.azimuth,
                 view.elevation,
                 tile,
-                view=view_options,
-                options=render_options,
+                view_options=view_options,
+                render_options=render_options,
             )
-            tiles.append(
-                _with_caption(result.image, caption(number, view), font_size, caption_height)
-            )
+            tiles.append(_with_caption(result.image, view.label(number), font_size, caption_height))
             if on_tile is not None:
                 on_tile()
         height = max(t.shape[0] for t in tiles)

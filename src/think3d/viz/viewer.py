@@ -146,7 +146,7 @@ class Think3DViewer:
     def _camera_image(self, camera: Camera) -> np.ndarray:
         small = camera.resized(*_thumbnail(camera.width, camera.height))
         return render_points(
-            self.scene.points, self.scene.colors, small, options=RenderOptions(splat=2)
+            self.scene.points, self.scene.colors, small, render_options=RenderOptions(splat=2)
         ).image
 
     def _frustum(
