@@ -1,6 +1,7 @@
 """The point renderer: z-buffer splatting of a colored cloud, plus the camera glyph overlay.
 
-Two public entry points, ordered data → camera → size → keyword options:
+Two public entry points, ordered data → camera → size → keyword options (``view_options``:
+how the view camera is built; ``render_options``: how points are drawn):
 
 * :func:`render_points` draws any points with any :class:`~think3d.scene.Camera` (its ``width``
   x ``height`` is the output size).
@@ -214,6 +215,8 @@ def _render(
     """Run the kernels; ``points_by_axis`` is ``(3, N)`` float32 C-contiguous (x, y, z rows)."""
     height, width = camera.height, camera.width
     w2c_rotation = camera.R.T
+    # One float32 vector (world-to-camera rotation and translation, fx, fy, cx, cy, near):
+    # the kernel reads 17 scalars from registers instead of three arrays per point.
     params = np.concatenate(
         [
             w2c_rotation.ravel(),
@@ -222,15 +225,18 @@ def _render(
         ]
     ).astype(np.float32)
     keys, splatted, scratch = _workspace(height, width)
+    # One slot past the image: projection writes off-image points there instead of branching.
     keys.fill(_kernels.EMPTY_KEY)
     xs, ys, zs = points_by_axis
     _kernels.zbuffer_centers(xs, ys, zs, params, width, height, keys)
     centers = keys[:-1].reshape(height, width)
-    if options.splat == 1:
+    if options.splat == 1:  # a 1x1 filter is a copy; skip the kernel call
         splatted[:] = centers
     else:
         _kernels.min_filter(centers, splatted, int(options.splat), scratch)
     if point_size > 0.0:
+        # A point of world size s at depth z covers f·s/z pixels; the kernel compares depths
+        # against f·s/side, so it needs f·s only (no division per pixel).
         size_focal = point_size * max(camera.K[0, 0], camera.K[1, 1])
         _kernels.stamp_larger(
             centers, splatted, int(options.splat), size_focal, int(options.max_splat)
@@ -323,6 +329,8 @@ def draw_camera_glyphs(
     depth = 0.15 * scene.radius
     near = 1e-3 * scene.radius
     long_side = max(camera.width, camera.height)
+    # Sizes relative to the image, with floors: after a VLM's resize to ~448 px a 1-px line
+    # or a 12-px digit is no longer legible (22 px was the smallest read reliably).
     thickness = max(2, round(long_side / 256))
     font_size = max(22, round(long_side * 0.043))
     # The anchor goes last for its lines (drawn on top) and first for its label (best spot).
@@ -379,6 +387,8 @@ def _clip_to_camera(
     if a[2] <= near and b[2] <= near:
         return None
     if a[2] <= near or b[2] <= near:
+        # Cut at the near plane: projecting a point behind the camera would flip it across
+        # the image and draw a line through the whole view.
         f = (near - a[2]) / (b[2] - a[2])
         clipped = a + f * (b - a)
         a, b = (clipped, b) if a[2] <= near else (a, clipped)

@@ -40,6 +40,8 @@ _FIT_SAMPLE = 5_000
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
+    # Read-only: scenes are shared between threads (evaluation) and cached (MCP, RL); a
+    # caller writing into one would silently change every other user's renders.
     array = np.ascontiguousarray(array)
     array.setflags(write=False)
     return array
@@ -269,6 +271,8 @@ class Scene:
     @functools.cached_property
     def stats_sample(self) -> np.ndarray:
         """A deterministic, evenly strided subset of at most 200,000 points, ``(M, 3)`` float32."""
+        # Strided, not random: deterministic, and a cloud written view after view is sampled
+        # from every view. -(-a // b) is the ceiling of a / b.
         stride = max(1, -(-self.num_points // _STATS_SAMPLE))
         return self.points[::stride]
 
@@ -311,6 +315,8 @@ class Scene:
             if depth.size:
                 footprints.append(np.median(depth) / max(camera.K[0, 0], camera.K[1, 1]))
         spacing = float(np.median(footprints)) if footprints else 0.0
+        # Every point behind every camera (a hand-made scene): fall back to a scale-relative
+        # size so "auto" splats still have a size.
         return spacing if spacing > 0 else self.radius * 1e-3
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -329,6 +335,8 @@ class Scene:
         }
         if self.conf is not None:
             arrays["conf"] = self.conf
+        # Uncompressed: the points and colors of a 1M-point scene load in 8 ms, against 37 ms
+        # compressed (2.6x the bytes on disk); the cache reads scenes far more than it writes.
         with atomic_open(path) as handle:
             np.savez(handle, **arrays)
         return path
@@ -391,9 +399,11 @@ def load_scene(path: str | os.PathLike[str], *, max_points: int = MAX_SCENE_POIN
     if not path.is_file():
         raise SceneFileError(f"{path}: no such scene file (make one with `think3d demo-scene`)")
     try:
+        # Read once into memory: the size check and the load see the same bytes even if the
+        # file is replaced in between (the cache's writers replace files atomically).
         raw = path.read_bytes()
         _check_scene_size(io.BytesIO(raw), max_points)
-        data = dict(np.load(io.BytesIO(raw), allow_pickle=False))
+        data = dict(np.load(io.BytesIO(raw), allow_pickle=False))  # never unpickle a file
     except SceneFileError as exc:
         raise SceneFileError(f"{path}: {exc}") from None
     except Exception as exc:  # numpy and zipfile raise many types for a damaged file
@@ -407,7 +417,7 @@ def load_scene(path: str | os.PathLike[str], *, max_points: int = MAX_SCENE_POIN
             f"{path}: format_version must be one integer, got {echo(stored.tolist())}"
         )
     version = int(stored)
-    if version > SCENE_FORMAT_VERSION:
+    if version > SCENE_FORMAT_VERSION:  # older versions read; a newer one may mean other fields
         raise SceneFileError(
             f"{path}: format_version {version} is newer than this think3d "
             f"({SCENE_FORMAT_VERSION}); upgrade think3d"

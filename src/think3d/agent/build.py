@@ -99,6 +99,8 @@ def build_agent(settings: AgentSettings) -> Think3DAgent:
         policy=Policy(settings.policy),
         tool=build_tool(settings.ablation, settings.view_preset),
     )
+    # A policy that never renders gets no reconstructor: no-tools and self-refine baselines
+    # then run without weights or PyTorch installed.
     if agent.needs_scene and settings.backend is not None:
         return replace(agent, reconstructor=create_backend(settings.backend))
     return agent
@@ -125,6 +127,8 @@ def ask_question(
     """
     if not question:
         raise InvalidInputError("question: the question is empty")
+    # With a scene given there is nothing to reconstruct: no backend is built, so no weights
+    # are needed (Pi3's constructor already looks for its checkpoint).
     agent = build_agent(replace(settings, backend=None) if scene is not None else settings)
     inputs = load_inputs(images, video, frames)
     if scene is not None and scene.num_cameras != len(inputs):

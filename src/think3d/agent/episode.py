@@ -61,6 +61,7 @@ class Task:
     question: str
     images: tuple[ImagePart, ...]
     options: Mapping[str, str] = field(default_factory=dict)
+    # 12 hex digits: unique enough for one person's runs, short enough for folder names.
     id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
     options_in_question: bool = False
     benchmark: str | None = None
@@ -92,7 +93,7 @@ class Task:
     ) -> Task:
         """A task over input images (paths, PIL images or RGB arrays), each sent to the model
         as a JPEG at most :data:`TASK_IMAGE_SIDE` pixels on its long side."""
-        named = {} if id is None else {"id": id}
+        named = {} if id is None else {"id": id}  # else the field's random default
         return cls(
             question=question,
             images=encode_task_images(images),
@@ -187,6 +188,7 @@ class Episode:
 
     @property
     def final_text(self) -> str:
+        """The last reply's text: where the answer is read (earlier turns may hold drafts)."""
         replies = [s for s in self.steps if isinstance(s, ModelStep)]
         return replies[-1].reply.text if replies else ""
 
@@ -197,6 +199,8 @@ class Episode:
         """Write ``trajectory.json`` and the images it references into ``folder``."""
         folder = Path(folder)
         (folder / "images").mkdir(parents=True, exist_ok=True)
+        # By object identity: the protocol sends the same ImagePart in every request, and an
+        # image is written once however often it was shown.
         names: dict[int, str] = {}
 
         def image_ref(image: ImagePart, stem: str) -> str:
@@ -238,6 +242,7 @@ class Episode:
             "reconstruction": self.reconstruction,
             "renders": len(self.renders),
         }
+        # The JSON last, after its images: a reader never sees a reference to a missing file.
         path = folder / "trajectory.json"
         atomic_write_bytes(path, (json.dumps(document, indent=2) + "\n").encode("utf-8"))
         return path

@@ -104,6 +104,8 @@ class Think3DAgent:
     def __post_init__(self) -> None:
         if self.protocol not in ("native", "text"):
             raise InvalidInputError(f"protocol: {self.protocol!r}; use 'native' or 'text'")
+        # Bounds that no experiment needs to pass and that keep a typo (K = 3000) from
+        # running for hours: the paper uses K ≤ 3.
         for name, value, low, high in (
             ("max_renders", self.max_renders, 0, 64),
             ("max_turns", 1 if self.max_turns is None else self.max_turns, 1, 256),
@@ -157,13 +159,15 @@ class Think3DAgent:
         )
         started = time.perf_counter()
         try:
+            # Baselines inject their views before the first model turn, so the model sees them
+            # as the tool-using policy sees its own renders (then answers without tools).
             if self.policy.name in ("fixed", "random"):
                 self._inject_views(episode, scene)
             if self.policy.name == "self-refine":
                 self._self_refine(episode)
             else:
                 self._explore(episode, scene)
-        except ModelError as exc:
+        except ModelError as exc:  # retries exhausted or a 4xx: the episode ends, kept as is
             episode.status = "model_error"
             episode.error = str(exc)
         episode.add_seconds("total", time.perf_counter() - started)
@@ -179,6 +183,9 @@ class Think3DAgent:
         return episode
 
     def _turn_cap(self) -> int:
+        # 2K + 2: every render may cost one invalid call before it, plus the answer turn and
+        # one spare; invalid calls do not use the budget, so without a cap a model that keeps
+        # writing bad calls would never stop.
         return self.max_turns if self.max_turns is not None else 2 * self.max_renders + 2
 
     def _system_prompt(self, task: Task) -> str:
@@ -225,6 +232,8 @@ class Think3DAgent:
                 episode.steps.append(observation)
                 renders += observation.image is not None
             if renders >= self.max_renders:
+                # The budget is spent: one more turn, without the tool in the request, so that a
+                # model that would keep calling has to answer.
                 episode.steps.append(
                     UserStep(render_prompt("final_turn", max_renders=self.max_renders))
                 )
@@ -256,6 +265,7 @@ class Think3DAgent:
             episode.reconstruction = loaded.info
             episode.add_seconds("reconstruction", loaded.seconds)
         started = time.perf_counter()
+        # Timed apart from encoding: the report's efficiency table shows both.
         result, text = render_tool_view(
             self.tool,
             loaded.scene,
@@ -265,6 +275,7 @@ class Think3DAgent:
             render_options=self.render_options,
         )
         rendered = time.perf_counter()
+        # JPEG: 5x faster to encode than PNG and a third of its bytes in every later request.
         image = ImagePart(encode_image(result.image, "jpeg"))
         encoded = time.perf_counter()
         episode.add_seconds("render", rendered - started)
@@ -281,6 +292,8 @@ class Think3DAgent:
     def _inject_views(self, episode: Episode, scene: SceneSource) -> None:
         views = self.policy.fixed_views
         if self.policy.name == "random":
+            # Seeded by the task, not by the order of evaluation: the same question gets the
+            # same random views in every run and at every concurrency.
             rng = random.Random(f"{self.policy.seed}:{episode.task.id}")
             views = tuple(
                 RenderArgs(

@@ -88,6 +88,8 @@ def build_messages(
             messages += _flush(pending, protocol, kept)
             pending = []
             if protocol == "native":
+                # An empty content part next to tool calls is refused by some servers (Gemini's
+                # OpenAI endpoint); a reply that is only calls is sent without content.
                 messages.append(
                     Message(
                         role="assistant",
@@ -95,9 +97,11 @@ def build_messages(
                         tool_calls=step.tool_calls,
                     )
                 )
-            else:
+            else:  # the text protocol replays what the model wrote, <tool_call> tags included
                 messages.append(Message.text("assistant", step.reply.text))
         elif isinstance(step, ObservationStep):
+            # Native: every call needs its tool message (text only, as the API requires), and
+            # the images follow together in one user message after the last of them.
             if protocol == "native" and step.call is not None:
                 messages.append(
                     Message(role="tool", content=(TextPart(step.text),), tool_call_id=step.call.id)
@@ -124,6 +128,7 @@ def system_prompt(
         tool_lines=tool.sentences() if tool is not None else [],
         max_renders=max_renders,
         text_protocol=tool is not None and text_protocol,
+        # The same schema the native protocol sends, so both protocols describe one tool.
         tool_schema=json.dumps(tool.openai_schema(num_images)) if tool is not None else "",
     )
 

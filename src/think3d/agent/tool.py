@@ -323,12 +323,15 @@ def validate_arguments(
     :class:`ToolError` naming the argument and what is allowed.
     """
     spec = spec or RENDER_VIEW
+    # Every error repeats what a correct call looks like: models fix a call from the error
+    # text far more often than from the schema they were given.
     modes = " or ".join(f"'{m}'" for m in spec.modes)
     camera_text = f"camera (integer 1-{num_cameras}), " if spec.camera_choice else ""
     allowed = (
         f"call {spec.name} with {camera_text}mode ({modes}), azimuth (-180 to 180) and "
         "elevation (-90 to 90)"
     )
+    # Size first: parsing a megabyte of JSON, or echoing it, would cost more than the call.
     if isinstance(raw, str) and len(raw) > MAX_ARGUMENT_CHARS:
         return ToolError(
             f"Error: the arguments are {len(raw):,} characters long (at most "
@@ -350,6 +353,7 @@ def validate_arguments(
         )
     arguments = raw
     if isinstance(raw, str):
+        # An empty string is how some servers send "no arguments": report the missing ones.
         arguments, problem = parse_json(raw) if raw.strip() else ({}, None)
         if problem is not None:
             return ToolError(f"Error: the arguments are not valid JSON ({problem}); {allowed}.")
@@ -358,10 +362,13 @@ def validate_arguments(
     missing = [key for key in spec.arguments if key not in arguments]
     if missing:
         return ToolError(f"Error: missing argument(s) {', '.join(missing)}; {allowed}.")
+    # Extra arguments are an error, not ignored: a model that sends "distance" believes it
+    # controls something, and should learn that it does not.
     extra = sorted(str(key)[:40] for key in set(arguments) - set(spec.arguments))
     if extra:
         shown = ", ".join(extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
         return ToolError(f"Error: unknown argument(s) {shown}; {allowed}.")
+    # Without camera choice (Table 3 rows 1-2) every view is anchored at camera 1.
     camera = _number(arguments["camera"]) if spec.camera_choice else 1.0
     if camera is None or camera != int(camera):
         return ToolError(
@@ -374,7 +381,7 @@ def validate_arguments(
             f"1 to {num_cameras} (one per input image)."
         )
     mode = arguments["mode"]
-    mode = mode.strip().lower() if isinstance(mode, str) else mode
+    mode = mode.strip().lower() if isinstance(mode, str) else mode  # "Global " is not a mistake
     if mode not in spec.modes:
         return ToolError(f"Error: mode must be {modes}, got {echo(arguments['mode'])}.")
     angles = {}

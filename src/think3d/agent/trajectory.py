@@ -163,7 +163,7 @@ def _image(folder: Path, reference: object) -> TrajectoryImage:
         return TrajectoryImage(text, None)
     try:
         path = inside(folder, reference)
-    except InvalidInputError:
+    except InvalidInputError:  # absolute, "..", or a link out of the folder: never opened
         return TrajectoryImage(text, None)
     # inside() resolves links, so a link that points out of the folder was refused above.
     return TrajectoryImage(text, path if path.is_file() else None)
@@ -201,6 +201,7 @@ def _usage(value: object) -> Usage:
 
 
 def _text(value: object) -> str:
+    # A damaged document still shows what it has: a number where text belongs reads as text.
     return value if isinstance(value, str) else "" if value is None else str(value)
 
 

@@ -17,6 +17,7 @@ from typing import Any
 
 from think3d._io import inside, safe_name
 from think3d._json import read_jsonl
+from think3d.answers import lettered
 from think3d.bench.samples import Sample, seeded_subset
 from think3d.errors import InvalidInputError, MissingDataError, MissingDependencyError
 from think3d.images import decode_image, save_image
@@ -315,7 +316,7 @@ def _blink(root: Path, work: Path) -> list[Sample]:
         choices = row.get("choices") or []
         if not isinstance(choices, list | tuple):
             raise InvalidInputError(f"{where}: 'choices' must be a list, got {echo(choices)}")
-        options = {chr(ord("A") + k): str(c) for k, c in enumerate(choices)}
+        options = lettered([str(c) for c in choices])
         samples.append(
             Sample(
                 id=idx,

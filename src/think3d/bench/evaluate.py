@@ -94,10 +94,14 @@ def evaluate(
     samples = load_benchmark(settings.benchmark, settings.subset, settings.data_dir)
     samples = samples[: settings.limit]
     folder = Path(out)
+    # The jobs of *this* evaluation: a run folder may also hold results of a larger --limit or
+    # more --runs from an earlier call, which must not count here.
     wanted = {(s.id, run) for s in samples for run in range(settings.runs)}
     if on_start is not None:
         done = [r for r in read_results(folder) if r.key in wanted and not r.failed]
         on_start(len(wanted), len(done))
+    # config.json: what a report needs to match the run with the paper's rows (bench.paper);
+    # the key names are the file format, kept as they were.
     config = {
         "benchmark": settings.benchmark,
         "subset": settings.subset,
@@ -157,6 +161,8 @@ def rescore(
         raise InvalidInputError(f"benchmark: {benchmark!r}; use one of {', '.join(BENCHMARKS)}")
     path = Path(predictions)
     lines = read_jsonl(path)
+    # The data set is read only when a line lacks its answer: rescoring a self-contained file
+    # needs neither the benchmark's files nor the hub.
     known = _known_samples(benchmark, data_dir) if any("answer" not in r for r in lines) else {}
     scored_lines, rows = [], []
     for number, line in enumerate(lines, start=1):
@@ -211,7 +217,7 @@ def _rescored_row(
     if isinstance(run, bool) or not isinstance(run, int):
         raise InvalidInputError("run must be an integer")
     options = normalize_options(line.get("options")) or (sample.options if sample else {})
-    truth = str(answer).strip("() ").upper()
+    truth = str(answer).strip("() ").upper()  # files write "B", "(B)" or "b"
     scored = score_answer(
         str(output or ""), truth, benchmark, options, tag_first=not official_only, lenient=lenient
     )

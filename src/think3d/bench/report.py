@@ -118,6 +118,8 @@ def _per_run_accuracy(
     (0 or 1), or an expected score in [0, 1] for the chance row; both aggregate the same way,
     with each benchmark's own rule (MindCube's pooled Overall; VSI's Rel. Dir. as the mean of
     its levels and Avg as the mean of the four tasks)."""
+    # Accuracy per run first, then mean ± std over runs (the paper's "mean of three runs"); a
+    # pooled mean over all runs would hide the spread between runs.
     by_run: dict[int, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for run, category, score in scores:
         by_run[run][_MINDCUBE.get(category, category)].append(score)
@@ -125,9 +127,13 @@ def _per_run_accuracy(
     for run, categories in by_run.items():
         accuracy = {c: percent(v) for c, v in categories.items()}
         if benchmark == "mindcube":
+            # Pooled over questions, not the mean of the three settings: among has 600 of the
+            # 1,050 questions, and the paper's Overall weights it so.
             every = [x for v in categories.values() for x in v]
             accuracy["Overall"] = percent(every)
         if benchmark == "vsibench":
+            # VSI-Bench's own aggregation: its three direction levels are one task, and the
+            # average weighs tasks equally whatever their sizes.
             levels = [accuracy[c] for c in _REL_DIR if c in accuracy]
             if levels:
                 accuracy["Rel. Dir."] = statistics.fmean(levels)
@@ -296,7 +302,7 @@ def write_report(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sections, summary = [], {"tables": {}, "tool_use": {}}
-    for benchmark in COLUMNS:
+    for benchmark in COLUMNS:  # only known benchmarks get tables: their columns are fixed
         table = build_table(runs, benchmark, settings)
         if not table.rows:
             continue
@@ -332,9 +338,11 @@ def write_report(
             by_benchmark[(row.benchmark, row.category)].append(row)
         for (benchmark, category), group in sorted(by_benchmark.items()):
             if any(r.views for r in group):
+                # Both parts of the name come from result lines, which anyone can write: slugged,
+                # so that "x/../../PWNED" stays a file name inside the report folder.
                 write_heatmap(
                     group,
-                    out / f"heatmap_{name}_{benchmark}_{_slug(category)}.png",
+                    out / f"heatmap_{name}_{_slug(benchmark)}_{_slug(category)}.png",
                     f"{name} · {benchmark} · {category}",
                 )
     atomic_write_bytes(

@@ -133,6 +133,7 @@ class ResultRow:
             method=row.text("method", "none"),
             views=row.views("views"),
             invalid_calls=row.integer("invalid_calls", 0),
+            # "tokens" for the file's field name, which predates Usage; failed rows have none.
             usage=Usage.from_json(value["tokens"]) if value.get("tokens") else Usage(),
             seconds=row.numbers("seconds"),
             reconstruction=row.mapping("reconstruction"),
@@ -147,6 +148,7 @@ class _Fields:
     _MISSING = object()
 
     def __init__(self, value: dict[str, Any]) -> None:
+        # A sentinel rather than None as "required": null is a valid value of some fields.
         self._value = value
 
     def _get(self, name: str, default: object) -> object:
@@ -206,6 +208,7 @@ class _Fields:
             raise self._wrong(name, "a list")
         views = []
         for entry in found:
+            # Checked here, not trusted: the viewer draws these and reports bin them.
             if not (
                 isinstance(entry, dict)
                 and _is_number(entry.get("azimuth"))
@@ -227,6 +230,7 @@ class _Fields:
 
 
 def _is_number(value: object) -> bool:
+    # bool is an int to Python, not a number to a report; NaN would poison every mean.
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
@@ -244,7 +248,7 @@ def read_results(folder: str | os.PathLike[str]) -> list[ResultRow]:
             row = ResultRow.from_json(value)
         except InvalidInputError:
             continue  # like a torn line: the job runs again
-        latest[row.key] = row
+        latest[row.key] = row  # a retried failure is appended again: the last line is current
     return list(latest.values())
 
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from think3d._json import parse_json
-from think3d.answers import ParsedChoice, read_answer
+from think3d.answers import ParsedChoice, lettered, read_answer
 from think3d.errors import InvalidInputError
 from think3d.limits import echo
 
@@ -91,17 +91,16 @@ def normalize_options(value: object) -> dict[str, str]:
             isinstance(t, str | int | float) and not isinstance(t, bool) for t in value
         ):
             raise InvalidInputError("options: a list must hold at most 26 option texts")
-        texts = [str(t) for t in value]
-        letters = [chr(ord("A") + k) for k in range(len(texts))]
-        prefixed = [
-            re.match(rf"^\(?{letter}[.)]\s*(.*)$", t, re.DOTALL)
-            for letter, t in zip(letters, texts, strict=True)
-        ]
-        if texts and all(prefixed):
-            return {
-                letter: m.group(1).strip() for letter, m in zip(letters, prefixed, strict=True) if m
-            }
-        return dict(zip(letters, texts, strict=True))
+        options = lettered([str(t) for t in value])
+        # VSI writes its list as ["A. left", "B. right"]: when every entry carries its own
+        # letter, in order, the letters are stripped from the texts.
+        prefixed = {
+            letter: re.match(rf"^\(?{letter}[.)]\s*(.*)$", text, re.DOTALL)
+            for letter, text in options.items()
+        }
+        if options and all(prefixed.values()):
+            return {letter: m.group(1).strip() for letter, m in prefixed.items() if m}
+        return options
     raise InvalidInputError(
         f"options: expected a list of option texts or an object letter → text, got "
         f"{type(value).__name__}"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -28,6 +28,11 @@ from think3d.cli._app import (
     output,
 )
 from think3d.errors import Think3DError
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
+
+    from think3d.bench.results import ResultRow
 
 
 @app.command()
@@ -108,7 +113,6 @@ def evaluate(
     """Evaluate a model on a benchmark: concurrent, resumable, every trajectory saved."""
     from think3d.bench.evaluate import EvalSettings
     from think3d.bench.evaluate import evaluate as run_evaluation
-    from think3d.bench.results import ResultRow
 
     _check_finite(temperature=temperature, price_in=price_in, price_out=price_out)
     settings = EvalSettings(
@@ -131,24 +135,9 @@ def evaluate(
             backend=_backend_options(backend, weights, device, preset),
         ),
     )
-    title = f"{benchmark} · {_model_name(model)}"
     with _progress() as progress:
-        bar = progress.add_task(title, total=None)
-        spent = {"tokens": 0, "usd": 0.0}
-
-        def on_start(total: int, done: int) -> None:
-            progress.update(bar, total=total, completed=done)
-
-        def on_result(row: ResultRow) -> None:
-            spent["tokens"] += row.usage.total_tokens
-            spent["usd"] += (
-                row.usage.prompt_tokens * price_in + row.usage.completion_tokens * price_out
-            ) / 1e6
-            cost = f" · ${spent['usd']:.2f}" if price_in or price_out else ""
-            progress.advance(bar)
-            progress.update(bar, description=f"{title} · {spent['tokens']:,} tokens{cost}")
-
-        outcome = run_evaluation(settings, out, on_start=on_start, on_result=on_result)
+        bar = _SpendingBar(progress, f"{benchmark} · {_model_name(model)}", price_in, price_out)
+        outcome = run_evaluation(settings, out, on_start=bar.start, on_result=bar.advance)
     rows = outcome.rows
     output.print(
         f"{len(rows)} results in {out / 'results.jsonl'}: {outcome.correct} correct "
@@ -162,6 +151,30 @@ def evaluate(
             f"{sum(failed.values())} of {len(rows)} results failed ({counts}); the errors are in "
             f"{out / 'results.jsonl'}; rerun the same command to retry them"
         )
+
+
+class _SpendingBar:
+    """A progress bar over an evaluation's results that sums their tokens and, with prices,
+    their cost (USD per million prompt and completion tokens)."""
+
+    def __init__(self, progress: Progress, title: str, price_in: float, price_out: float):
+        self.progress, self.title = progress, title
+        self.prices = (price_in, price_out)
+        self.task = progress.add_task(title, total=None)
+        self.tokens, self.usd = 0, 0.0
+
+    def start(self, total: int, done: int) -> None:
+        self.progress.update(self.task, total=total, completed=done)
+
+    def advance(self, row: ResultRow) -> None:
+        usage = row.usage
+        self.tokens += usage.total_tokens
+        self.usd += (
+            usage.prompt_tokens * self.prices[0] + usage.completion_tokens * self.prices[1]
+        ) / 1e6
+        cost = f" · ${self.usd:.2f}" if any(self.prices) else ""
+        self.progress.advance(self.task)
+        self.progress.update(self.task, description=f"{self.title} · {self.tokens:,} tokens{cost}")
 
 
 @app.command()

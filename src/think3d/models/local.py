@@ -55,7 +55,11 @@ class TransformersChatModel:
         self.device = torch.device(
             ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
         )
+        # bf16 halves GPU memory at no measurable cost in accuracy; CPUs without bf16 units
+        # run it several times slower than fp32, so the CPU default stays fp32.
         self.dtype = dtype or (torch.bfloat16 if self.device.type == "cuda" else torch.float32)
+        # Tokenizer and image processor apart, not AutoProcessor: the video processor that
+        # AutoProcessor builds for Qwen-VL needs torchvision, which cannot sit beside our torch.
         try:
             self.tokenizer = AutoTokenizer.from_pretrained(model)
             self.image_processor = AutoImageProcessor.from_pretrained(model)
@@ -69,6 +73,7 @@ class TransformersChatModel:
         self.temperature = temperature
         self.max_new_tokens = max_new_tokens
         self.logits_processor = list(logits_processor)
+        # Qwen-VL merges merge_size x merge_size patches into one token (2 x 2 in every release).
         self.merge = int(getattr(self.image_processor, "merge_size", 2))
 
     @property
@@ -104,8 +109,12 @@ class TransformersChatModel:
                 elif isinstance(part, ImagePart):
                     parts.append({"type": "image"})
                     images.append(Image.open(io.BytesIO(part.data)).convert("RGB"))
+            # Qwen's chat template has no "tool" role with images: results come back as user
+            # turns, which is also how the text protocol phrases them (<tool_response>).
             role = "user" if message.role == "tool" else message.role
             chat.append({"role": role, "content": parts})
+        # The template writes one <|image_pad|> per image; the model needs one per merged
+        # patch, which only the image processor knows (_expand_image_pads).
         text = self.tokenizer.apply_chat_template(chat, tokenize=False, add_generation_prompt=True)
         vision: dict[str, Any] = {}
         if images:
@@ -113,9 +122,9 @@ class TransformersChatModel:
             text = self._expand_image_pads(text, vision["image_grid_thw"])
         encoded = self.tokenizer(text, return_tensors="pt")
         inputs = {key: value.to(self.device) for key, value in {**encoded, **vision}.items()}
-        if "pixel_values" in inputs:
+        if "pixel_values" in inputs:  # the processor returns fp32 whatever the model's dtype
             inputs["pixel_values"] = inputs["pixel_values"].to(self.dtype)
-        sampling = bool(self.temperature)
+        sampling = bool(self.temperature)  # temperature 0 means greedy, not a division by 0
         started = time.perf_counter()
         with torch.inference_mode():
             output = self.model.generate(
@@ -123,6 +132,8 @@ class TransformersChatModel:
                 max_new_tokens=self.max_new_tokens,
                 do_sample=sampling,
                 temperature=self.temperature if sampling else None,
+                # None, not the generation config's defaults: the release's top_p/top_k would
+                # silently change what "temperature T" samples.
                 top_p=None,
                 top_k=None,
                 logits_processor=LogitsProcessorList(self.logits_processor),

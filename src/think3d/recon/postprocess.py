@@ -26,6 +26,8 @@ def recover_intrinsics(rays_xy: np.ndarray) -> np.ndarray:
     """
     rays = rays_xy.astype(np.float64)
     views, height, width, _ = rays.shape
+    # The principal point is the image center (the networks predict no shift); with it fixed,
+    # each focal length is a one-parameter least-squares fit of u = fx · x/z.
     cx, cy = (width - 1) / 2, (height - 1) / 2
     u = np.arange(width, dtype=np.float64)[None, None, :] - cx
     v = np.arange(height, dtype=np.float64)[None, :, None] - cy
@@ -82,7 +84,7 @@ def depth_edges(depth: np.ndarray, rtol: float) -> np.ndarray:
     height, width = depth.shape[1:]
     shifted = [padded[:, dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
     spread = np.max(shifted, axis=0) - np.min(shifted, axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # depth 0 gives inf: an edge, dropped
         return spread / depth > rtol
 
 
@@ -109,6 +111,8 @@ def select_points(
         keep &= ~depth_edges(depth, edge_rtol)
     indices = np.flatnonzero(keep)
     if len(indices) > max_points:
+        # Evenly spaced, not random: the cap is part of the cache key, so the same inputs must
+        # give the same points in every process; spacing also keeps every view represented.
         indices = indices[np.linspace(0, len(indices) - 1, max_points).round().astype(np.int64)]
     return indices
 
@@ -150,6 +154,8 @@ def points_to_scene(
             "--conf-threshold 0.01, or check the input images"
         )
     poses, points = reanchor(c2w, points_world.reshape(-1, 3)[indices])
+    # Every pixel's ray, filtered or not: the focal length is fitted on the whole grid, and a
+    # pixel at depth 0 only contributes a zero ray (nan_to_num) instead of a NaN.
     with np.errstate(divide="ignore", invalid="ignore"):
         rays_xy = np.nan_to_num(local[..., :2] / local[..., 2:3])
     K = recover_intrinsics(rays_xy)

@@ -45,6 +45,8 @@ def build_dataset(rows: Sequence[dict[str, Any]], config: RLConfig) -> Any:
             len(images),
             bool(row.get("options_in_question", False)),
         )
+        # TRL's multimodal rows: {"type": "image"} placeholders in the prompt, filled in order
+        # from the row's "images" column by the processor.
         content = [
             {"type": "text", "text": part} if isinstance(part, str) else {"type": "image"}
             for part in layout
@@ -57,8 +59,9 @@ def build_dataset(rows: Sequence[dict[str, Any]], config: RLConfig) -> Any:
                 ],
                 "images": images,
                 "answer": row["answer"],
+                # A string, not a list: every row of a datasets column must have one type.
                 "letters": "".join(offered_letters(row.get("options") or {})),
-                "scene": row["scene"] or "",
+                "scene": row["scene"] or "",  # reset(**row) receives it; "" for standard GRPO
                 "id": row["id"],
             }
         )
@@ -66,7 +69,12 @@ def build_dataset(rows: Sequence[dict[str, Any]], config: RLConfig) -> Any:
 
 
 def _turns(completion: Any) -> list[str]:
-    """The assistant turns of a TRL completion, tool calls rewritten as ``<tool_call>`` text."""
+    """The assistant turns of a TRL completion, tool calls rewritten as ``<tool_call>`` text.
+
+    TRL hands conversational completions to rewards with the calls already parsed into
+    ``tool_calls``; the rewards judge the text the model wrote, so the calls are written back
+    in the form the chat template produced them from.
+    """
     if isinstance(completion, str):
         return [completion]
     turns = []
@@ -112,6 +120,8 @@ def freeze_vision_tower(model: Any) -> int:
     """Freeze the vision encoder (and its merger); returns how many tensors were frozen."""
     frozen = 0
     for name, parameter in model.named_parameters():
+        # Qwen-VL names its encoder "visual", LLaVA-style models "vision_tower"; the leading
+        # dot keeps "visual" from matching inside other names ("contextual.").
         if ".visual." in f".{name}" or "vision_tower" in name:
             parameter.requires_grad_(False)
             frozen += 1
@@ -145,6 +155,8 @@ def train(
     from think3d.rl.processor import load_processor
 
     rows = read_rows(config.data)
+    # A missing scene would fail inside a rollout hours in (TRL calls reset() lazily): check
+    # every row now. Standard GRPO (tools off) never renders and needs none.
     missing = missing_scenes(rows) if config.tools else []
     if missing:
         raise InvalidInputError(
@@ -158,6 +170,8 @@ def train(
     factory = None
     if config.tools:
         environment = environment_class(config.tool())
+        # TRL calls the factory once per rollout slot; the class holds the tool (views and
+        # Table 3 row) so that its render_view docstring, TRL's tool schema, matches it.
         factory = environment_factory or (
             lambda: environment(config.max_renders, config.render_size)
         )
@@ -180,6 +194,7 @@ def train(
         callbacks=list(callbacks) or None,
     )
     trainer.train()
+    # TRL keeps the metrics in memory only; `think3d rl plot` reads them from this file.
     output = Path(config.output_dir)
     output.mkdir(parents=True, exist_ok=True)
     (output / "log_history.json").write_text(json.dumps(trainer.state.log_history, indent=1))
