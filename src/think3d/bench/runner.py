@@ -65,6 +65,8 @@ class _Appender:
 
     def append(self, row: ResultRow) -> None:
         data = (json.dumps(row.to_json(), ensure_ascii=False) + "\n").encode("utf-8")
+        # One write per line, fsynced: a crash loses at most the line being written, and a
+        # torn line is skipped by read_results (its job runs again).
         with self._lock, self._path.open("ab") as handle:
             handle.write(data)
             handle.flush()
@@ -134,11 +136,15 @@ def run_eval(
         appender.append(row)
         return row
 
+    # Threads, not processes: an episode waits on HTTP most of the time, and the renderer and
+    # JPEG encoder release the GIL; the scene cache is shared through the file system anyway.
     with ThreadPoolExecutor(max_workers=max(1, concurrency)) as pool:
         pending: set[Future[ResultRow]] = set()
         queue: Iterator[EvalJob] = iter(jobs)
         try:
             for job in queue:
+                # Submitted as slots free up, not all at once: a queued job holds nothing, but
+                # 1,050 submitted futures would hold their results until the end.
                 pending.add(pool.submit(work, job))
                 if len(pending) >= concurrency:
                     finished, pending = wait(pending, return_when=FIRST_COMPLETED)

@@ -125,6 +125,8 @@ class OpenAIChatModel:
         started = time.perf_counter()
         for attempt in range(1, self.retry.max_attempts + 1):
             try:
+                # The raw body, not the SDK's parsed object: parse_completion is the one reader
+                # of replies, and the SDK's models accept (and hide) malformed ones.
                 raw = self.client.chat.completions.with_raw_response.create(**request)
                 body = raw.http_response.content
                 break
@@ -211,6 +213,7 @@ def _tool_calls(value: Any) -> tuple[ToolCall, ...]:
             raise ModelError(f"tool call {index + 1} has no function object")
         name = function.get("name")
         call_id = call.get("id")
+        arguments = function.get("arguments")
         calls.append(
             ToolCall(
                 # some servers send no id; a non-text one cannot be echoed back either
@@ -218,7 +221,9 @@ def _tool_calls(value: Any) -> tuple[ToolCall, ...]:
                 if isinstance(call_id, str) and call_id
                 else f"call_{uuid.uuid4().hex[:12]}",
                 name=name if isinstance(name, str) else "",
-                arguments=_arguments_text(function.get("arguments")),
+                arguments=_arguments_text(arguments),
+                # Already parsed when a server sent an object: validation uses it as is.
+                decoded=None if isinstance(arguments, str) else arguments,
             )
         )
     return tuple(calls)
@@ -232,7 +237,7 @@ def _usage(value: Any) -> Usage:
     counts = []
     for key in ("prompt_tokens", "completion_tokens"):
         count = value.get(key)
-        if count is None:
+        if count is None:  # servers that do not count (some vLLM builds) send null
             count = 0
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
             raise ModelError(f"usage.{key} is {echo(count)}, not a token count")

@@ -208,6 +208,8 @@ class RLConfig:
     def grpo_arguments(self, num_processes: int = 1) -> dict[str, Any]:
         """Keyword arguments for ``trl.GRPOConfig`` on ``num_processes`` processes."""
         per_device = self.batch_plan(num_processes, 0).per_device_batch
+        # Per model turn, as the authors capped each round; vLLM and transformers name the cap
+        # differently, and max_completion_length alone would let one turn eat the budget.
         turn_cap = {"max_tokens" if self.use_vllm else "max_new_tokens": self.max_turn_tokens}
         extra = dict(self.extra)
         generation = {**turn_cap, **(extra.pop("generation_kwargs", None) or {})}
@@ -226,7 +228,9 @@ class RLConfig:
             "temperature": self.temperature,
             "loss_type": self.loss_type,
             "beta": self.beta,
-            "reward_weights": [1.0, self.format_weight],
+            "reward_weights": [1.0, self.format_weight],  # R = R_ans + λ_fmt R_fmt
+            # K renders, plus one call past the budget that the environment refuses, so the
+            # model learns the refusal rather than being cut off mid-call.
             "max_tool_calling_iterations": self.max_renders + 1,
             "use_vllm": self.use_vllm,
             "vllm_mode": self.vllm_mode,
@@ -234,7 +238,8 @@ class RLConfig:
             "max_steps": self.max_steps,
             "seed": self.seed,
             "logging_steps": self.logging_steps,
-            "report_to": [],
+            "report_to": [],  # no wandb/tensorboard unless asked for (extra: report_to)
+            # Smoke runs (a few steps) write no multi-GB checkpoints.
             "save_strategy": "no" if self.max_steps > 0 and self.max_steps < 50 else "steps",
             **extra,
         }

@@ -30,6 +30,8 @@ from think3d.scene import Scene, load_scene
 __all__ = ["Think3DEnv", "environment_class"]
 
 
+# Per process, shared by every rollout: 8 rollouts of one prompt load its scene once. 64
+# scenes of 1M points are ~1 GB, bounded whatever the data set's size.
 @functools.lru_cache(maxsize=64)
 def _scene(path: str) -> Scene:
     return load_scene(path)
@@ -79,6 +81,8 @@ class Think3DEnv:
             return checked.message
         return self._observation(checked, arguments)
 
+    # TRL builds the tool's JSON schema from this signature and docstring: the docstring is
+    # the tool's own description, so the model reads what evaluation tells it.
     render_view.__doc__ = RENDER_VIEW.docstring()
 
     def _num_cameras(self) -> int:
@@ -107,6 +111,8 @@ def environment_class(tool: ToolSpec) -> type[Think3DEnv]:
     """A :class:`Think3DEnv` whose tool (and ``render_view`` docstring, TRL's tool schema) is
     ``tool``: the evaluation's tool with the run's views."""
 
+    # A subclass per tool, not an argument: TRL instantiates the factory without arguments and
+    # reads the schema from the class's method.
     class _Env(Think3DEnv):
         def __init__(self, max_renders: int = 3, render_size: int = RENDER_SIZE) -> None:
             super().__init__(max_renders, render_size, tool)

@@ -106,7 +106,9 @@ def task_from_request(body: Any, fetch_urls: bool = False) -> tuple[Task, list[A
         ):
             raise InvalidInputError("each message needs a role: system, user or assistant")
         if message["role"] != "user":
-            continue  # our own system prompt drives the episode; earlier turns carry no images
+            # Our own system prompt drives the episode (a harness's would describe no tool);
+            # earlier assistant turns carry no images.
+            continue
         content = message.get("content")
         parts = [{"type": "text", "text": content}] if isinstance(content, str) else content
         if not isinstance(parts, list):
@@ -162,6 +164,8 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
         if isinstance(body, dict) and body.get("stream"):
             return _error(400, "streaming is not supported; send stream: false")
         try:
+            # Decoding images is CPU work (and fetching URLs blocks): off the event loop, and
+            # under the same limiter as episodes so that a burst cannot decode unboundedly.
             task, images = await anyio.to_thread.run_sync(
                 lambda: task_from_request(body, settings.fetch_urls), limiter=limiter
             )
@@ -170,10 +174,12 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
         started = time.perf_counter()
         scene = agent.scene_for(images)
         episode = await anyio.to_thread.run_sync(lambda: agent.run(task, scene), limiter=limiter)
+        # Time first (folders sort by arrival), then random: ids of concurrent requests in the
+        # same second never collide, and none is derived from the request's content.
         trajectory_id = f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:8]}"
         folder = settings.out / trajectory_id
         await anyio.to_thread.run_sync(lambda: episode.save(folder))
-        if episode.status == "model_error":
+        if episode.status == "model_error":  # saved all the same: the trajectory shows why
             return _error(502, f"the backend model failed: {episode.error}", "backend_error")
         usage = episode.usage
         headers = {"x-think3d-trajectory": trajectory_id}

@@ -154,7 +154,8 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         except Think3DError as exc:
             raise fail(exc) from None
 
-        def progress(stage: str) -> None:  # called from the worker thread
+        # Called from the worker thread; the SDK's report is a coroutine of the event loop's.
+        def progress(stage: str) -> None:
             done = STAGES.index(stage) + 1 if stage in STAGES else 0
             anyio.from_thread.run(ctx.report_progress, done, len(STAGES), stage)
 
@@ -174,6 +175,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         try:
             file = store.path(path)
             scene = load_scene(file)
+            # The file's content address: reopening the same file (or a copy) gives the same id.
             scene_id = hashlib.sha256(file.read_bytes()).hexdigest()
         except (Think3DError, OSError) as exc:
             raise fail(exc) from None
@@ -194,8 +196,10 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         checked = validate_arguments(arguments, scene.num_cameras, spec=RENDER_VIEW)
         if isinstance(checked, ToolError):
             raise MCPToolError(checked.message)
-        number = store.next_render(scene_id)
+        number = store.next_render(scene_id)  # captions count a scene's renders across calls
 
+        # PNG, not JPEG as for the agent: an MCP client may show or keep the image, and the
+        # render's exact pixels (think3d render gives the same) are worth the bytes here.
         def draw() -> tuple[bytes, str]:
             result, caption = render_tool_view(RENDER_VIEW, scene, checked, number, render_size)
             return encode_image(result.image, "png"), caption

@@ -204,7 +204,7 @@ class CameraHead(nn.Module):
         x = tokens
         for block in self.res_conv:
             x = block(x)
-        x = self.more_mlps(x.mean(dim=1))
+        x = self.more_mlps(x.mean(dim=1))  # one pose per view: pooled over its patch tokens
         translation = self.fc_t(x)
         rotation = _nearest_rotation(F.normalize(self.fc_rot(x).reshape(-1, 3, 3), dim=-1))
         pose = torch.zeros(len(x), 4, 4, dtype=x.dtype, device=x.device)
@@ -216,6 +216,7 @@ class CameraHead(nn.Module):
 
 def _nearest_rotation(matrix: torch.Tensor) -> torch.Tensor:
     """Project ``(B, 3, 3)`` onto SO(3) by SVD, flipping the last singular vector if needed."""
+    # fp32: torch has no SVD for bf16, and the pose must be exact whatever the trunk ran in.
     u, _, vh = torch.linalg.svd(matrix.float())
     sign = torch.det(u @ vh)
     u = torch.cat([u[..., :2], u[..., 2:] * sign[:, None, None]], dim=-1)
@@ -292,6 +293,7 @@ class Pi3(nn.Module):
         rows, cols = height // patch, width // patch
         frames = images.reshape(batch * views, 3, height, width)
         frames = (frames - self.image_mean) / self.image_std
+        # The encoder's own dtype: in bf16 on CUDA the trunk's weights are bf16, the input too.
         tokens = self.encoder(frames.to(self.encoder.patch_embed.proj.weight.dtype))
         registers = (
             self.register_token.expand(batch, views, -1, -1)
@@ -309,6 +311,8 @@ class Pi3(nn.Module):
             conf_tokens = self.conf_decoder(hidden, positions)[:, skip:]
             camera_tokens = self.camera_decoder(hidden, positions)[:, skip:]
             rays = self.point_head(point_tokens, rows, cols)
+            # The head predicts (x/z, y/z, log z): exp keeps every depth positive, and the
+            # camera-frame point is the ray scaled by its depth.
             depth = torch.exp(rays[..., 2:3])
             local_points = torch.cat([rays[..., :2] * depth, depth], dim=-1)
             conf = self.conf_head(conf_tokens, rows, cols)
