@@ -31,11 +31,7 @@ if model == "pi3":
     x = torch.rand(1, views, 3, height, width, generator=generator)
 else:
     from think3d.recon.da3.network import DA3Config, DA3Network
-    dim, features, channels = {"da3-small": (384, 64, (48, 96, 192, 384)),
-                               "da3-base": (768, 128, (96, 192, 384, 768))}[model]
-    config = DA3Config(preset=model[4:], dim=dim, depth=12, alt_start=4, out_layers=(5, 7, 9, 11),
-                       pos_grid=37, features=features, out_channels=channels,
-                       camera_hidden=(2 * dim, 2 * dim))
+    config = DA3Config.released(model[4:])
     with torch.device("meta"):
         network = DA3Network(config)
     x = torch.randn(1, views, 3, height, width, generator=generator)

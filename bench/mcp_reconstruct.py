@@ -31,17 +31,7 @@ from think3d.recon import BackendOptions, create_backend, reconstruct  # noqa: E
 from think3d.recon.da3.network import RAY_NORM, DA3Config, DA3Network  # noqa: E402
 from think3d.serve.mcp_tools import SceneStore, build_mcp_server  # noqa: E402
 
-SMALL = DA3Config(
-    preset="small",
-    dim=384,
-    depth=12,
-    alt_start=4,
-    out_layers=(5, 7, 9, 11),
-    pos_grid=37,
-    features=64,
-    out_channels=(48, 96, 192, 384),
-    camera_hidden=(768, 768),
-)
+SMALL = DA3Config.released("small")
 
 
 def random_checkpoint(path: Path) -> None:

@@ -189,17 +189,24 @@ def _run_job(job: EvalJob, agent: Think3DAgent, folder: Path, scene_for: SceneFo
     return _episode_row(job, agent, episode, str(trajectory.relative_to(folder)))
 
 
-def _failed_row(job: EvalJob, agent: Think3DAgent, error: str, started: float) -> ResultRow:
+def _sample_fields(job: EvalJob, agent: Think3DAgent) -> dict[str, Any]:
+    """The fields of a row that do not depend on how the episode went."""
     sample = job.sample
+    return {
+        "id": sample.id,
+        "run": job.run,
+        "benchmark": sample.benchmark,
+        "category": sample.category,
+        "answer": sample.answer,
+        "options": sample.options,
+        "policy": agent.policy.name,
+        "model": agent.model.model_id,
+    }
+
+
+def _failed_row(job: EvalJob, agent: Think3DAgent, error: str, started: float) -> ResultRow:
     return ResultRow(
-        id=sample.id,
-        run=job.run,
-        benchmark=sample.benchmark,
-        category=sample.category,
-        answer=sample.answer,
-        options=sample.options,
-        policy=agent.policy.name,
-        model=agent.model.model_id,
+        **_sample_fields(job, agent),
         status="error",
         error=error,
         correct=False,
@@ -208,23 +215,15 @@ def _failed_row(job: EvalJob, agent: Think3DAgent, error: str, started: float) -
 
 
 def _episode_row(job: EvalJob, agent: Think3DAgent, episode: Episode, trajectory: str) -> ResultRow:
-    sample = job.sample
     answer = episode.answer  # read once, by the loop: the trajectory and the row agree
     return ResultRow(
-        id=sample.id,
-        run=job.run,
-        benchmark=sample.benchmark,
-        category=sample.category,
-        answer=sample.answer,
-        options=sample.options,
-        policy=agent.policy.name,
-        model=agent.model.model_id,
+        **_sample_fields(job, agent),
         status=episode.status,
         error=episode.error,
         output=episode.final_text,
         prediction=None if answer is None else answer.choice,
         method="none" if answer is None else answer.method,
-        correct=is_correct(answer, sample.answer) and episode.status != "model_error",
+        correct=is_correct(answer, job.sample.answer) and episode.status != "model_error",
         views=tuple(r.args for r in episode.renders if r.args is not None),
         invalid_calls=sum(
             1 for s in episode.steps if isinstance(s, ObservationStep) and s.error is not None

@@ -55,7 +55,9 @@ BackendOption = Annotated[
         "[default: $THINK3D_BACKEND, else pi3]."
     ),
 ]
-PresetOption = Annotated[str, typer.Option(help="da3: small (34 M) or base (135 M).")]
+PresetOption = Annotated[
+    Literal["small", "base"], typer.Option(help="da3: small (34 M) or base (135 M).")
+]
 WeightsOption = Annotated[
     Path | None, typer.Option(help="Reconstruction weights (else the backend's variable or hub).")
 ]

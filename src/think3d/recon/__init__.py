@@ -63,7 +63,7 @@ def _da3(options: BackendOptions) -> Reconstructor:
     dtype = _torch_dtype(options.dtype)
     return DA3Reconstructor(
         weights=options.weights,
-        preset=options.preset,  # type: ignore[arg-type]  # resolve_weights names the choices
+        preset=options.preset,
         device=options.device,
         threads=options.threads,
         **({} if dtype is None else {"dtype": dtype}),

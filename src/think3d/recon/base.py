@@ -27,6 +27,7 @@ __all__ = [
     "BackendOptions",
     "BackendPool",
     "Dtype",
+    "Preset",
     "Progress",
     "ReconstructionSettings",
     "Reconstructor",
@@ -95,6 +96,8 @@ class Reconstructor(Protocol):
 
 
 Dtype = Literal["auto", "fp32", "bf16"]
+Preset = Literal["small", "base"]
+"""The released Depth Anything 3 checkpoints with Apache-2.0 weights."""
 DTYPES: tuple[Dtype, ...] = ("auto", "fp32", "bf16")
 
 
@@ -121,7 +124,7 @@ class BackendOptions:
     """
 
     name: str = field(default_factory=default_backend)
-    preset: str = "small"
+    preset: Preset = "small"
     weights: Path | None = None
     device: str = "auto"
     dtype: Dtype = "auto"

@@ -54,6 +54,26 @@ class DA3Config:
         return self.dim // _HEAD_DIM
 
     @classmethod
+    def released(cls, preset: str) -> DA3Config:
+        """The architecture of the released DA3-SMALL (``"small"``) or DA3-BASE (``"base"``):
+        what their checkpoints' shapes give (benchmarks build full-size networks from it)."""
+        widths = {"small": (384, 64), "base": (768, 128)}
+        if preset not in widths:
+            raise ValueError(f"preset: {preset!r}; use 'small' or 'base'")
+        dim, features = widths[preset]
+        return cls(
+            preset=preset,
+            dim=dim,
+            depth=12,
+            alt_start=4,
+            out_layers=_PRESETS[dim][1],
+            pos_grid=37,
+            features=features,
+            out_channels=(dim // 8, dim // 4, dim // 2, dim),
+            camera_hidden=(2 * dim, 2 * dim),
+        )
+
+    @classmethod
     def from_shapes(cls, shapes: Mapping[str, tuple[int, ...]]) -> DA3Config:
         """Read the widths from ``name → shape`` (names without the ``model.`` prefix).
 
@@ -81,6 +101,7 @@ class DA3Config:
         )
         if depth != 12 or dim % _HEAD_DIM:
             raise ValueError(f"a DA3 backbone of {depth} blocks of width {dim}: expected 12 x 64k")
+        c0, c1, c2, c3 = (shapes[f"head.projects.{k}.weight"][0] for k in range(4))
         return cls(
             preset=preset,
             dim=dim,
@@ -89,7 +110,7 @@ class DA3Config:
             out_layers=out_layers,
             pos_grid=math.isqrt(shapes["backbone.pretrained.pos_embed"][1] - 1),
             features=shapes["head.scratch.layer1_rn.weight"][0],
-            out_channels=tuple(shapes[f"head.projects.{k}.weight"][0] for k in range(4)),  # type: ignore[arg-type]
+            out_channels=(c0, c1, c2, c3),
             camera_hidden=(
                 shapes["cam_dec.backbone.0.weight"][0],
                 shapes["cam_dec.backbone.2.weight"][0],

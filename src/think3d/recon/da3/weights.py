@@ -9,17 +9,17 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Literal, cast
+from typing import cast
 
 import torch
 
 from think3d.errors import InvalidInputError
+from think3d.recon.base import Preset
 from think3d.recon.checkpoints import HubCheckpoint, load_strict, read_shapes, resolve_checkpoint
 from think3d.recon.da3.network import RAY_NORM, DA3Config, DA3Network
 
 __all__ = ["DA3_CHECKPOINTS", "WEIGHTS_ENV", "Preset", "load_da3", "resolve_weights"]
 
-Preset = Literal["small", "base"]
 WEIGHTS_ENV = "THINK3D_DA3_WEIGHTS"
 DA3_CHECKPOINTS: dict[str, HubCheckpoint] = {
     "small": HubCheckpoint(
