@@ -214,3 +214,38 @@ def test_score_command_reads_blink_choices_lists(shared_copy, tmp_path):
     failed = think3d("score", str(bad), "--benchmark", "blink", cwd=tmp_path)
     assert failed.returncode == 2 and "options" in failed.stdout + failed.stderr
     assert "Traceback" not in failed.stderr
+
+
+def test_score_builds_the_reports_table_not_a_plain_mean(tmp_path):
+    """VSI-Bench: Rel. Dir. is the mean of its levels and Avg the mean of the tasks, whatever
+    their sizes (a plain mean over these 12 lines would be 50 %)."""
+    lines = []
+    for category, correct, total in (
+        ("Route Plan", 2, 2),
+        ("Rel. Dir. (easy)", 0, 6),
+        ("Rel. Dir. (hard)", 2, 2),
+        ("App. Order", 2, 2),
+    ):
+        lines += [
+            {
+                "id": f"{category}-{k}",
+                "output": "<answer>A</answer>" if k < correct else "<answer>B</answer>",
+                "answer": "A",
+                "options": {"A": "x", "B": "y"},
+                "category": category,
+            }
+            for k in range(total)
+        ]
+    predictions = tmp_path / "vsi.jsonl"
+    predictions.write_text("".join(json.dumps(line) + "\n" for line in lines))
+    result = think3d("score", str(predictions), "--benchmark", "vsibench", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    # Rel. Dir. = mean(0, 100) = 50; Avg = mean(100, 50, 100) over the three tasks present.
+    assert "| Route Plan | Rel. Dir. | Rel. Dist. | App. Order | Avg |" in result.stdout
+    assert "50.00 ± 0.00 (n=8)" in result.stdout  # Rel. Dir., 8 questions
+    assert "83.33 ± 0.00 (n=12)" in result.stdout  # Avg, not the plain 50.00
+    from think3d.bench.evaluate import rescore
+    from think3d.bench.report import build_table
+
+    rescored = rescore(predictions, "vsibench")
+    assert rescored.table == build_table({"vsi": rescored.rows}, "vsibench")
