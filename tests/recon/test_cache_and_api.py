@@ -205,3 +205,16 @@ def test_load_scene_refuses_more_points_than_its_limit_before_decompressing(tmp_
     with pytest.raises(SceneFileError, match="25,000,000 points, more than the limit"):
         load_scene(path)
     assert load_scene(path, max_points=many).num_points == many
+
+
+@pytest.mark.parametrize("key", ["../../etc/passwd", "/etc/hostname", "ab" * 31 + "zz", "A" * 64])
+def test_a_key_that_is_not_a_digest_names_no_path(key, tmp_path: Path):
+    from think3d.errors import InvalidInputError
+
+    victim = tmp_path / "victim.npz"
+    victim.write_bytes(b"not a scene")
+    with pytest.raises(InvalidInputError, match="digest"):
+        SceneCache(tmp_path / "cache").get(key)
+    with pytest.raises(InvalidInputError, match="digest"):
+        SceneCache(tmp_path / "cache").get(str(victim)[: -len(".npz")])  # the cache adds .npz
+    assert victim.read_bytes() == b"not a scene"  # never loaded, never removed

@@ -140,3 +140,33 @@ def test_headless_chromium_shows_the_cloud_and_the_frustums(viewer, tmp_path):
             break
     # Not blank: many colours (the cloud, the panel's render) and real contrast.
     assert pixels.std() > 20 and len(np.unique(pixels.reshape(-1, 3), axis=0)) > 1_000
+
+
+def test_a_trajectorys_cache_key_or_image_never_reaches_outside_its_folder(
+    episode_folder, tmp_path, monkeypatch
+):
+    import json
+
+    from think3d.errors import InvalidInputError
+
+    monkeypatch.setenv("THINK3D_CACHE_DIR", str(tmp_path / "cache"))
+    victim = tmp_path / "victim.npz"
+    victim.write_bytes(b"keep me")
+    secret = tmp_path / "secret.png"
+    Image.fromarray(np.full((8, 8, 3), 7, np.uint8)).save(secret)
+    path = episode_folder / "trajectory.json"
+    document = json.loads(path.read_text())
+    document["reconstruction"] = {"key": str(victim)[: -len(".npz")]}  # the cache adds .npz
+    for step in document["steps"]:
+        if step.get("image"):
+            step["image"] = str(secret)
+    path.write_text(json.dumps(document))
+    with pytest.raises(InvalidInputError, match="not in the reconstruction cache"):
+        open_view_inputs(None, episode_folder)
+    assert victim.read_bytes() == b"keep me"
+    room_file = tmp_path / "room.npz"
+    from think3d.synthetic import demo_room
+
+    demo_room(64, 48).save(room_file)
+    inputs = open_view_inputs(room_file, episode_folder)
+    assert inputs.views and all(view.image is None for view in inputs.views)  # not the secret

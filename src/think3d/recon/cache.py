@@ -14,6 +14,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,13 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from think3d.errors import SceneFileError
+from think3d.errors import InvalidInputError, SceneFileError
+from think3d.limits import echo
 from think3d.scene import Scene, load_scene
 
 __all__ = ["SceneCache", "cache_key", "default_cache_dir"]
 
 logger = logging.getLogger(__name__)
 _VERSION = "think3d-scene-cache-v1"
+_KEY = re.compile(r"[0-9a-f]{64}")
 
 
 def default_cache_dir() -> Path:
@@ -72,6 +75,11 @@ class SceneCache:
         self.root = Path(root) if root is not None else default_cache_dir()
 
     def path(self, key: str) -> Path:
+        """Where ``key``'s scene lives. A key is untrusted text (trajectories and run files
+        carry keys): anything but a 64-digit lowercase hex digest is refused before a path is
+        built, so that no key can name a file outside the cache (``/etc/x``, ``../..``)."""
+        if not (isinstance(key, str) and _KEY.fullmatch(key)):
+            raise InvalidInputError(f"cache key {echo(key)}: not a SHA-256 hex digest")
         return self.root / "scenes" / key[:2] / f"{key}.npz"
 
     def get(self, key: str) -> Scene | None:

@@ -297,7 +297,10 @@ def open_view_inputs(
             scene = load_scene(scene_path)
         else:
             key = saved.reconstruction.get("key")
-            scene = SceneCache().get(key) if isinstance(key, str) else None
+            try:  # the key is the trajectory's word: the cache refuses one that is not a digest
+                scene = SceneCache().get(key) if isinstance(key, str) else None
+            except InvalidInputError:
+                scene = None
             if scene is None:
                 raise InvalidInputError(
                     f"{trajectory}: its scene is not in the reconstruction cache; pass the scene "
