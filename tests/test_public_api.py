@@ -77,3 +77,26 @@ def test_importing_recon_does_not_import_torch():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "False"
+
+
+def test_the_clis_choice_types_are_the_librarys():
+    """The CLI spells its Literal choices itself (importing the agent would slow --help)."""
+    import typing
+
+    from think3d.agent.loop import PolicyName
+    from think3d.agent.tool import Ablation, ViewPreset
+    from think3d.cli import _app
+    from think3d.models.base import ProtocolName
+    from think3d.recon.base import Dtype, Preset
+
+    pairs = [
+        (_app.PolicyName, PolicyName),
+        (_app.ViewPreset, ViewPreset),
+        (_app.ProtocolName, ProtocolName),
+        (_app.Ablation, Ablation),
+        (_app.Dtype, Dtype),
+    ]
+    for cli, library in pairs:
+        assert typing.get_args(cli) == typing.get_args(library)
+    preset_option = typing.get_args(_app.PresetOption)[0]
+    assert typing.get_args(preset_option) == typing.get_args(Preset)

@@ -28,8 +28,8 @@ if TYPE_CHECKING:
     from think3d.recon.base import BackendOptions
 
 # Literal aliases, written here rather than imported: typer needs them at import time, and
-# importing think3d.agent would load numpy for `think3d --help`. test_cli checks they equal
-# the library's.
+# importing think3d.agent would load numpy for `think3d --help`. test_public_api checks that
+# they equal the library's.
 PolicyName = Literal["think3d", "no-tools", "self-refine", "fixed", "random"]
 ViewPreset = Literal["ours", "paper"]
 ProtocolName = Literal["native", "text"]
