@@ -244,6 +244,8 @@ def ego_camera(
         return Camera(
             K=anchor.K, R=rotation, t=anchor.t, width=anchor.width, height=anchor.height
         ).resized(width, height)
+    # A wider lens than the photo's: a turned camera with the photo's narrow lens often sees
+    # only a wall; 110° shows what is beside the camera, as a person turning their head would.
     focal = (width / 2) / math.tan(math.radians(fov_deg) / 2)
     K = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0, 0, 1.0]])
     return Camera(K=K, R=rotation, t=anchor.t, width=width, height=height)
@@ -296,6 +298,9 @@ def global_camera(
         The orbit :class:`View` of the untransformed scene.
     """
     center = np.asarray(center, dtype=np.float64)
+    # Eq. 3 rotates the scene by ΔR in the anchor's frame; we move the camera by the inverse
+    # instead (negated angles), which renders the same image of an unmoved scene: azimuth > 0
+    # then takes the camera to the anchor's right, so the scene is seen from further right.
     orbit_world = anchor.R @ delta_rotation(-azimuth, -elevation) @ anchor.R.T
     rotation = orbit_world @ anchor.R
     position = center + orbit_world @ (anchor.t - center)
@@ -376,6 +381,8 @@ def _back_off_distance(camera: Camera, points_world: np.ndarray, fraction: float
             1e-3 * spread - z,
         ]
     )
+    # A quantile, not the maximum: a few outlying points (sky, reflections) would otherwise push
+    # the camera so far back that the scene shrinks to a dot.
     return max(0.0, float(np.quantile(needed, fraction)))
 
 

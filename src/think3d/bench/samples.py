@@ -74,8 +74,10 @@ def seeded_subset(
             raise InvalidInputError(
                 f"subset: category {category!r} has {len(pool)} samples, fewer than {per_category}"
             )
+        # Ranking by a hash of (seed, id), not random.sample: adding or reordering items in the
+        # data set never changes which of the old items are chosen.
         ranked = sorted(pool, key=lambda s: hashlib.sha256(f"{seed}:{s.id}".encode()).hexdigest())
-        chosen += sorted(ranked[:per_category], key=lambda s: s.id)
+        chosen += sorted(ranked[:per_category], key=lambda s: s.id)  # stable order for files
     return chosen
 
 
