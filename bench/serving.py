@@ -38,6 +38,7 @@ from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, render_tool_view, valid
 from think3d.images import encode_image  # noqa: E402
 from think3d.models.openai_chat import OpenAIChatModel  # noqa: E402
 from think3d.models.retry import RetryPolicy  # noqa: E402
+from think3d.recon import BackendOptions, create_backend  # noqa: E402
 from think3d.serve.chat_endpoint import ServeSettings, build_app  # noqa: E402
 from think3d.serve.mcp_tools import SceneStore, build_mcp_server  # noqa: E402
 from think3d.synthetic import demo_room  # noqa: E402
@@ -110,11 +111,12 @@ def bench_serve(requests: int = 32) -> None:
             "scripted",
             retry=RetryPolicy(max_attempts=1),
         )
-        agent = Think3DAgent(model)
+        # The backend answers at once, so nothing is reconstructed: COLMAP (no weights) stands by.
+        agent = Think3DAgent(model, reconstructor=create_backend(BackendOptions("colmap")))
         settings = ServeSettings(
             name="think3d/scripted", out=Path(tempfile.mkdtemp()), concurrency=16
         )
-        with running(build_app(agent, settings)) as url:  # no render: no reconstructor
+        with running(build_app(agent, settings)) as url:
             served = openai.OpenAI(api_key="x", base_url=f"{url}/v1", max_retries=0)
             direct = openai.OpenAI(api_key="x", base_url=backend.base_url, max_retries=0)
             for concurrency in (1, 16):
