@@ -1,5 +1,6 @@
 """The Think3D agent: the render_view tool, the loop, prompts, protocols and trajectories."""
 
+from think3d.agent.build import AgentSettings, ask_question, build_agent, build_tool
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, UserStep
 from think3d.agent.loop import POLICIES, Policy, Think3DAgent
 from think3d.agent.scene_source import SceneSource
@@ -8,6 +9,7 @@ from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, vali
 __all__ = [
     "POLICIES",
     "RENDER_VIEW",
+    "AgentSettings",
     "Episode",
     "ModelStep",
     "ObservationStep",
@@ -18,6 +20,9 @@ __all__ = [
     "Think3DAgent",
     "ToolError",
     "UserStep",
+    "ask_question",
+    "build_agent",
+    "build_tool",
     "caption",
     "validate_arguments",
 ]
