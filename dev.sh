@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The project's tasks, on a fresh machine with only Python ≥ 3.11 and pip:
 #   bash dev.sh demo    build the demo scene and render views of it into out/
-#   bash dev.sh test    lint and run the test suite (what CI runs)
+#   bash dev.sh test    lint (ruff), type-check (mypy) and run the test suite (what CI runs)
 #   bash dev.sh bench   run the performance benchmarks
 # Each task creates or updates the virtual environment in .venv first.
 set -euo pipefail
@@ -55,6 +55,7 @@ case "$task" in
     test)
         ensure_env
         "$VENV/bin/ruff" check src tests bench
+        "$VENV/bin/mypy"
         set +e
         "$VENV/bin/python" -m pytest "$@"
         status=$?

@@ -404,7 +404,7 @@ def _text_mask(text: str, font_size: int) -> np.ndarray:
     """``(h, w)`` bool mask of ``text`` in Pillow's bundled font, tightly cropped."""
     font = ImageFont.load_default(size=font_size)
     left, top, right, bottom = font.getbbox(text)
-    canvas = Image.new("L", (right - left, bottom - top), 0)
+    canvas = Image.new("L", (int(right - left), int(bottom - top)), 0)
     ImageDraw.Draw(canvas).text((-left, -top), text, fill=255, font=font)
     mask = np.asarray(canvas) >= 128
     mask.setflags(write=False)

@@ -322,7 +322,7 @@ class Scene:
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the scene as an uncompressed ``.npz`` atomically; returns the path."""
         path = Path(path)
-        arrays: dict[str, np.ndarray] = {
+        arrays: dict[str, Any] = {  # Any: numpy's stubs reserve allow_pickle among **kwds
             "format_version": np.asarray(SCENE_FORMAT_VERSION, dtype=np.int32),
             "points": self.points,
             "colors": self.colors,

@@ -106,7 +106,7 @@ class ToolSpec:
             raise InvalidInputError(
                 f"ablation {ablation!r} is now a Table 3 row: use {_OLD_ABLATIONS[ablation]}"
             )
-        rows = {
+        rows: dict[str, dict[str, Any]] = {
             "table3-row1": {"anchor": "scene", "camera_choice": False, "modes": ("global",)},
             "table3-row2": {"anchor": "camera", "camera_choice": False, "modes": ("global",)},
             "table3-row3": {"anchor": "camera", "camera_choice": True, "modes": ("global",)},

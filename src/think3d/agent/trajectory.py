@@ -21,7 +21,7 @@ from think3d._io import inside
 from think3d._json import read_json
 from think3d.agent.episode import TRAJECTORY_FORMAT
 from think3d.agent.tool import RenderArgs
-from think3d.answers import PARSE_METHODS, ParsedChoice
+from think3d.answers import PARSE_METHODS, ParsedChoice, ParseMethod
 from think3d.errors import InvalidInputError
 from think3d.geometry import ViewMode
 from think3d.models.base import Usage
@@ -134,12 +134,13 @@ def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
 def _step(folder: Path, step: Mapping[str, Any]) -> TrajectoryStep:
     kind = step.get("type")
     if kind == "model":
+        latency: Any = step.get("latency_s")
         return TrajectoryStep(
             "model",
             _text(step.get("text")),
             tool_calls=tuple(_mapping(call) for call in _list(step.get("tool_calls"))),
             usage=_usage(step.get("usage")),
-            latency_s=float(step["latency_s"]) if _number(step.get("latency_s")) else None,
+            latency_s=float(latency) if _number(latency) else None,
         )
     if kind == "observation":
         image = step.get("image")
@@ -172,15 +173,18 @@ def _image(folder: Path, reference: object) -> TrajectoryImage:
 def _arguments(value: object) -> RenderArgs | None:
     arguments = _mapping(value)
     camera, mode = arguments.get("camera"), arguments.get("mode")
-    angles = [arguments.get("azimuth"), arguments.get("elevation")]
+    azimuth, elevation = arguments.get("azimuth"), arguments.get("elevation")
     if (
         isinstance(camera, int)
         and not isinstance(camera, bool)
         and mode in ("global", "ego")
-        and all(_number(a) for a in angles)
+        and isinstance(azimuth, int | float)
+        and isinstance(elevation, int | float)
+        and _number(azimuth)
+        and _number(elevation)
     ):
         view_mode: ViewMode = "global" if mode == "global" else "ego"
-        return RenderArgs(camera, view_mode, float(angles[0]), float(angles[1]))
+        return RenderArgs(camera, view_mode, float(azimuth), float(elevation))
     return None
 
 
@@ -189,8 +193,8 @@ def _answer(value: object) -> ParsedChoice | None:
     choice = answer.get("choice")
     if not isinstance(choice, str):
         return None
-    method = next((m for m in PARSE_METHODS if m == answer.get("method")), "none")
-    return ParsedChoice(choice, method)
+    methods: dict[str, ParseMethod] = {method: method for method in PARSE_METHODS}
+    return ParsedChoice(choice, methods.get(str(answer.get("method")), "none"))
 
 
 def _usage(value: object) -> Usage:

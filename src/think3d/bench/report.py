@@ -301,7 +301,8 @@ def write_report(
     base = Path(baseline).name if baseline else None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    sections, summary = [], {"tables": {}, "tool_use": {}}
+    sections: list[str] = []
+    summary: dict[str, dict[str, Any]] = {"tables": {}, "tool_use": {}}
     for benchmark in COLUMNS:  # only known benchmarks get tables: their columns are fixed
         table = build_table(runs, benchmark, settings)
         if not table.rows:

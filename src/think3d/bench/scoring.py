@@ -138,7 +138,8 @@ def mean_relative_accuracy(prediction: float | None, truth: float) -> float:
     return float(np.mean(error <= 1 - thresholds))
 
 
-def accuracy(values: Iterable[bool]) -> float:
+def accuracy(values: Iterable[float]) -> float:
+    """Percent of ``values`` (bools, or expected scores in [0, 1]); NaN for none."""
     values = list(values)
     return 100.0 * sum(values) / len(values) if values else float("nan")
 

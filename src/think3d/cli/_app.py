@@ -129,7 +129,7 @@ def _backend_options(
     backend: str | None,
     weights: Path | None,
     device: str,
-    preset: str = "small",
+    preset: Literal["small", "base"] = "small",
     dtype: Dtype = "auto",
 ) -> BackendOptions:
     """The reconstruction options of a command line (threads: the CLI's ``--threads``)."""

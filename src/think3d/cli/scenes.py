@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.table import Table
@@ -20,6 +20,9 @@ from think3d.cli._app import (
 )
 from think3d.errors import Think3DError
 from think3d.limits import MAX_RENDER_SIDE
+
+if TYPE_CHECKING:
+    from think3d.geometry import ViewMode
 
 
 @app.command()
@@ -189,7 +192,12 @@ def warmup() -> None:
     started = time.perf_counter()
     scene = demo_room(48, 36)
     # Every kernel variant: global views with glyphs, ego views, fixed and depth-scaled splats.
-    for mode, splat, size in (("global", 3, 64), ("ego", 1, 48), ("global", 1, 32)):
+    variants: list[tuple[ViewMode, int, int]] = [
+        ("global", 3, 64),
+        ("ego", 1, 48),
+        ("global", 1, 32),
+    ]
+    for mode, splat, size in variants:
         render_view(
             scene,
             1,

@@ -114,11 +114,14 @@ class Usage:
             raise InvalidInputError("usage: expected an object of token counts")
         legacy = "prompt" in value and "prompt_tokens" not in value
         keys = ("prompt", "completion") if legacy else ("prompt_tokens", "completion_tokens")
-        counts = [value.get(key) for key in keys]
-        if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in counts):
-            raise InvalidInputError(
-                "usage: expected {'prompt_tokens': int, 'completion_tokens': int}"
-            )
+        counts: list[int] = []
+        for key in keys:
+            count = value.get(key)
+            if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+                raise InvalidInputError(
+                    "usage: expected {'prompt_tokens': int, 'completion_tokens': int}"
+                )
+            counts.append(count)
         return cls(counts[0], counts[1])
 
     def __add__(self, other: Usage) -> Usage:

@@ -52,6 +52,11 @@ class TransformersChatModel:
                 "hf: models need transformers and torch: pip install 'think3d[local]'"
             ) from exc
         self.name = model
+        # transformers' own annotations do not describe these Auto* objects (its stubs give a
+        # model's .to() a PreTrainedModel argument): Any, checked by the tests instead.
+        self.tokenizer: Any
+        self.image_processor: Any
+        self.model: Any
         self.device = torch.device(
             ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
         )

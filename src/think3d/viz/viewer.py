@@ -66,7 +66,7 @@ class EpisodeView:
 def episode_views(trajectory: Trajectory) -> list[EpisodeView]:
     """A saved episode's renders, in order (a render's image only when the trajectory's own
     folder holds it: :func:`~think3d.agent.trajectory.load_trajectory` decides)."""
-    views = []
+    views: list[EpisodeView] = []
     for step in trajectory.renders:
         assert step.arguments is not None  # what Trajectory.renders means
         image = load_image(step.image.path) if step.image and step.image.path else None
@@ -246,7 +246,7 @@ def _thumbnail(width: int, height: int, long_side: int = 160) -> tuple[int, int]
 
 def run_views(results: Sequence[ResultRow]) -> list[EpisodeView]:
     """Every viewpoint a run's results requested, numbered in order (captioned by sample)."""
-    views = []
+    views: list[EpisodeView] = []
     for row in results:
         for args in row.views:
             views.append(EpisodeView(len(views) + 1, args, row.id))
@@ -293,6 +293,7 @@ def open_view_inputs(
         return ViewInputs(episode.scene, episode.images, run_views(rows), title, heatmap)
     if trajectory is not None:
         saved = load_trajectory(trajectory)
+        scene: Scene | None = None
         if scene_path is not None:
             scene = load_scene(scene_path)
         else:

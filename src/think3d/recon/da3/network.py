@@ -153,8 +153,8 @@ class Backbone(nn.Module):
                 positions = global_positions.repeat(views, 1)[None].expand(batch, -1, -1)
                 tokens = block(flat, positions).unflatten(1, (views, -1))
             else:
-                positions = local_positions[None].expand(batch * views, -1, -1) if rotary else None
-                tokens = block(tokens.flatten(0, 1), positions).unflatten(0, (batch, views))
+                local_rope = local_positions[None].expand(batch * views, -1, -1) if rotary else None
+                tokens = block(tokens.flatten(0, 1), local_rope).unflatten(0, (batch, views))
                 local = tokens
             if index in config.out_layers:
                 joined = torch.cat([local, tokens], dim=-1)

@@ -87,5 +87,5 @@ def da3_resize(
 def normalise(images: np.ndarray) -> np.ndarray:
     """``(N, H, W, 3)`` uint8 → ``(N, 3, H, W)`` float32, ImageNet-normalised."""
     x = images.astype(np.float32) / 255.0
-    x = (x - np.asarray(IMAGENET_MEAN, np.float32)) / np.asarray(IMAGENET_STD, np.float32)
-    return np.ascontiguousarray(x.transpose(0, 3, 1, 2))
+    normalised = (x - np.asarray(IMAGENET_MEAN, np.float32)) / np.asarray(IMAGENET_STD, np.float32)
+    return np.ascontiguousarray(normalised.transpose(0, 3, 1, 2))

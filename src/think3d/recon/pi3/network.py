@@ -227,6 +227,9 @@ class Pi3(nn.Module):
     """The Pi3 network. ``forward(images)`` takes ``(B, N, 3, H, W)`` in [0, 1], H and W
     multiples of the patch size, and returns a :class:`Pi3Output`."""
 
+    image_mean: torch.Tensor  # buffers (registered in __init__), typed for the checker
+    image_std: torch.Tensor
+
     def __init__(self, config: Pi3Config | None = None) -> None:
         super().__init__()
         config = config or Pi3Config()
