@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import TypeGuard
 
 import numpy as np
 
@@ -53,3 +55,9 @@ def check_array(
         bad = int(np.count_nonzero(~np.isfinite(array)))
         raise error(f"{name}: {bad} value(s) are NaN or infinite")
     return array
+
+
+def is_number(value: object) -> TypeGuard[int | float]:
+    """A finite JSON number: ``bool`` is an int to Python but not a number to a record, and
+    NaN or infinity would poison every mean taken over it."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)

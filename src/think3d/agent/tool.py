@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
+from think3d._checks import is_number
 from think3d._json import parse_json
 from think3d.errors import InvalidInputError
 from think3d.geometry import (
@@ -291,6 +292,22 @@ class RenderArgs:
             "azimuth": self.azimuth,
             "elevation": self.elevation,
         }
+
+    @classmethod
+    def from_json(cls, value: object) -> RenderArgs | None:
+        """:meth:`to_json`'s object read back from a file (result rows, trajectories), or
+        ``None`` when it is not one: an integer camera, a known mode, finite angles. Files are
+        not model calls: nothing is coerced (that is :func:`validate_arguments`' job)."""
+        if not isinstance(value, dict):
+            return None
+        camera, mode = value.get("camera"), value.get("mode")
+        azimuth, elevation = value.get("azimuth"), value.get("elevation")
+        if isinstance(camera, bool) or not isinstance(camera, int):
+            return None
+        if mode not in ("global", "ego") or not (is_number(azimuth) and is_number(elevation)):
+            return None
+        view_mode: ViewMode = "global" if mode == "global" else "ego"
+        return cls(camera, view_mode, float(azimuth), float(elevation))
 
 
 @dataclass(frozen=True)

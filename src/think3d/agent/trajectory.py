@@ -10,20 +10,19 @@ type reads as absent, so that a damaged document still shows what it has.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from think3d._checks import is_number
 from think3d._io import inside
 from think3d._json import read_json
 from think3d.agent.episode import TRAJECTORY_FORMAT
 from think3d.agent.tool import RenderArgs
 from think3d.answers import PARSE_METHODS, ParsedChoice, ParseMethod
 from think3d.errors import InvalidInputError
-from think3d.geometry import ViewMode
 from think3d.models.base import Usage
 
 __all__ = [
@@ -124,7 +123,7 @@ def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
         answer=_answer(document.get("answer")),
         error=_text(document["error"]) if document.get("error") else None,
         seconds={
-            str(k): float(v) for k, v in _mapping(document.get("seconds")).items() if _number(v)
+            str(k): float(v) for k, v in _mapping(document.get("seconds")).items() if is_number(v)
         },
         usage=_usage(document.get("usage")),
         reconstruction=_mapping(document.get("reconstruction")),
@@ -134,13 +133,13 @@ def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
 def _step(folder: Path, step: Mapping[str, Any]) -> TrajectoryStep:
     kind = step.get("type")
     if kind == "model":
-        latency: Any = step.get("latency_s")
+        latency = step.get("latency_s")
         return TrajectoryStep(
             "model",
             _text(step.get("text")),
             tool_calls=tuple(_mapping(call) for call in _list(step.get("tool_calls"))),
             usage=_usage(step.get("usage")),
-            latency_s=float(latency) if _number(latency) else None,
+            latency_s=float(latency) if is_number(latency) else None,
         )
     if kind == "observation":
         image = step.get("image")
@@ -151,7 +150,7 @@ def _step(folder: Path, step: Mapping[str, Any]) -> TrajectoryStep:
             _text(step.get("text")),
             valid=step.get("valid") is True,
             from_call=bool(step.get("call")),
-            arguments=_arguments(step.get("arguments")),
+            arguments=RenderArgs.from_json(step.get("arguments")),
             render_number=number if counted else None,
             image=None if not image else _image(folder, image),
         )
@@ -168,24 +167,6 @@ def _image(folder: Path, reference: object) -> TrajectoryImage:
         return TrajectoryImage(text, None)
     # inside() resolves links, so a link that points out of the folder was refused above.
     return TrajectoryImage(text, path if path.is_file() else None)
-
-
-def _arguments(value: object) -> RenderArgs | None:
-    arguments = _mapping(value)
-    camera, mode = arguments.get("camera"), arguments.get("mode")
-    azimuth, elevation = arguments.get("azimuth"), arguments.get("elevation")
-    if (
-        isinstance(camera, int)
-        and not isinstance(camera, bool)
-        and mode in ("global", "ego")
-        and isinstance(azimuth, int | float)
-        and isinstance(elevation, int | float)
-        and _number(azimuth)
-        and _number(elevation)
-    ):
-        view_mode: ViewMode = "global" if mode == "global" else "ego"
-        return RenderArgs(camera, view_mode, float(azimuth), float(elevation))
-    return None
 
 
 def _answer(value: object) -> ParsedChoice | None:
@@ -207,10 +188,6 @@ def _usage(value: object) -> Usage:
 def _text(value: object) -> str:
     # A damaged document still shows what it has: a number where text belongs reads as text.
     return value if isinstance(value, str) else "" if value is None else str(value)
-
-
-def _number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _mapping(value: object) -> dict[str, Any]:

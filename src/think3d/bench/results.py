@@ -8,7 +8,6 @@ skipped by :func:`read_results` like a missing one: its job runs again and repor
 
 from __future__ import annotations
 
-import math
 import os
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -16,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from think3d._checks import is_number
 from think3d._json import parse_json
 from think3d.agent.tool import RenderArgs
 from think3d.errors import InvalidInputError
@@ -198,7 +198,7 @@ class _Fields:
 
     def numbers(self, name: str) -> dict[str, float]:
         found = self.mapping(name)
-        if not all(_is_number(v) for v in found.values()):
+        if not all(is_number(v) for v in found.values()):
             raise self._wrong(name, "an object of numbers")
         return found
 
@@ -206,32 +206,11 @@ class _Fields:
         found = self._get(name, None) or []
         if not isinstance(found, list):
             raise self._wrong(name, "a list")
-        views = []
-        for entry in found:
-            # Checked here, not trusted: the viewer draws these and reports bin them.
-            if not (
-                isinstance(entry, dict)
-                and _is_number(entry.get("azimuth"))
-                and _is_number(entry.get("elevation"))
-                and entry.get("mode") in ("global", "ego")
-                and isinstance(entry.get("camera"), int)
-                and not isinstance(entry.get("camera"), bool)
-            ):
-                raise self._wrong(name, "render_view arguments (camera, mode, azimuth, elevation)")
-            views.append(
-                RenderArgs(
-                    entry["camera"],
-                    entry["mode"],
-                    float(entry["azimuth"]),
-                    float(entry["elevation"]),
-                )
-            )
-        return tuple(views)
-
-
-def _is_number(value: object) -> bool:
-    # bool is an int to Python, not a number to a report; NaN would poison every mean.
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        # Checked here, not trusted: the viewer draws these and reports bin them.
+        views = [RenderArgs.from_json(entry) for entry in found]
+        if any(view is None for view in views):
+            raise self._wrong(name, "render_view arguments (camera, mode, azimuth, elevation)")
+        return tuple(view for view in views if view is not None)
 
 
 def read_results(folder: str | os.PathLike[str]) -> list[ResultRow]:
