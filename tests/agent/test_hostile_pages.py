@@ -126,3 +126,15 @@ def test_property_any_trajectory_document_is_a_page_or_an_input_error(document, 
         assert "\n" not in str(exc)
     else:
         assert page.startswith("<!doctype html>") and "<script" not in page.lower()
+
+
+def test_a_link_named_like_an_image_to_another_file_in_the_folder_is_a_page(tmp_path: Path):
+    """The media type comes from the reference's name, as the page always did: a ``.png``
+    link to a ``.txt`` inside the folder is embedded under the name it was given."""
+    folder = tmp_path / "run"
+    (folder / "images").mkdir(parents=True)
+    (folder / "notes.txt").write_bytes(png_bytes(3))
+    (folder / "images" / "input_1.png").symlink_to(folder / "notes.txt")
+    trajectory(folder, task={"id": "q", "question": "?", "images": ["images/input_1.png"]})
+    page = trajectory_html(folder)
+    assert page.count("data:image/png;base64,") == 1

@@ -40,14 +40,12 @@ _IMAGE_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg"
 class TrajectoryImage:
     """An image a trajectory references: ``reference`` as written; ``path`` the file when it
     is a regular image file (PNG or JPEG by name) inside the trajectory's folder, else
-    ``None`` (never to be opened)."""
+    ``None`` (never to be opened); ``media_type`` from the reference's name (a link inside
+    the folder may resolve to a file named otherwise)."""
 
     reference: str
     path: Path | None
-
-    @property
-    def media_type(self) -> str | None:
-        return None if self.path is None else _IMAGE_TYPES[self.path.suffix.lower()]
+    media_type: str | None = None
 
 
 @dataclass(frozen=True)
@@ -159,14 +157,19 @@ def _step(folder: Path, step: Mapping[str, Any]) -> TrajectoryStep:
 
 def _image(folder: Path, reference: object) -> TrajectoryImage:
     text = _text(reference)
-    if not isinstance(reference, str) or Path(reference).suffix.lower() not in _IMAGE_TYPES:
+    if not isinstance(reference, str):
+        return TrajectoryImage(text, None)
+    media_type = _IMAGE_TYPES.get(Path(reference).suffix.lower())
+    if media_type is None:
         return TrajectoryImage(text, None)
     try:
         path = inside(folder, reference)
     except InvalidInputError:  # absolute, "..", or a link out of the folder: never opened
         return TrajectoryImage(text, None)
     # inside() resolves links, so a link that points out of the folder was refused above.
-    return TrajectoryImage(text, path if path.is_file() else None)
+    if not path.is_file():
+        return TrajectoryImage(text, None)
+    return TrajectoryImage(text, path, media_type)
 
 
 def _answer(value: object) -> ParsedChoice | None:
