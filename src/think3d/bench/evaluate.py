@@ -97,9 +97,6 @@ def evaluate(
     # The jobs of *this* evaluation: a run folder may also hold results of a larger --limit or
     # more --runs from an earlier call, which must not count here.
     wanted = {(s.id, run) for s in samples for run in range(settings.runs)}
-    if on_start is not None:
-        done = [r for r in read_results(folder) if r.key in wanted and not r.failed]
-        on_start(len(wanted), len(done))
     # config.json: what a report needs to match the run with the paper's rows (bench.paper);
     # the key names are the file format, kept as they were.
     config = {
@@ -122,6 +119,7 @@ def evaluate(
         runs=settings.runs,
         concurrency=settings.concurrency,
         settings=config,
+        on_start=on_start,
         on_result=on_result,
     )
     return EvalOutcome([r for r in read_results(folder) if r.key in wanted], folder)

@@ -82,6 +82,7 @@ def run_eval(
     concurrency: int = 8,
     scene_for: SceneFor | None = None,
     settings: dict[str, Any] | None = None,
+    on_start: Callable[[int, int], None] | None = None,
     on_result: Callable[[ResultRow], None] | None = None,
 ) -> list[ResultRow]:
     """Evaluate ``agent`` on every (sample, run) not yet in ``out/results.jsonl``.
@@ -96,6 +97,8 @@ def run_eval(
             own (:meth:`~think3d.agent.Think3DAgent.scene_for`: lazy reconstruction through
             the cache with its reconstructor, or none when its policy never renders).
         settings: recorded in ``out/config.json`` (model, policy, ...).
+        on_start: called once, before any episode, with the number of (sample, run) jobs and
+            how many of them an earlier call finished (progress bars).
         on_result: called with each new result line (progress bars).
 
     Returns:
@@ -115,6 +118,8 @@ def run_eval(
         atomic_write_bytes(folder / "config.json", (json.dumps(settings, indent=2) + "\n").encode())
     done = {row.key for row in read_results(folder) if not row.failed}
     jobs = [EvalJob(s, r) for r in range(runs) for s in samples if (s.id, r) not in done]
+    if on_start is not None:
+        on_start(len(samples) * runs, len(samples) * runs - len(jobs))
     appender = _Appender(folder / RESULTS)
     written: list[ResultRow] = []
     scene_of: SceneFor = scene_for or (lambda sample, images: agent.scene_for(images))
