@@ -121,8 +121,11 @@ def _check_inputs(images: list[Path] | None, video: Path | None) -> None:
 
 
 def _model_name(spec: str) -> str:
-    """A model spec's model name, for progress lines (no backend prefix, no server URL)."""
-    return spec.partition(":")[2].partition("@")[0] or spec
+    """A model spec's model name, for progress lines (no backend prefix, no server URL); an
+    invalid spec is the spec parser's one-line error."""
+    from think3d.models.spec import parse_model_spec
+
+    return parse_model_spec(spec).model
 
 
 def _backend_options(

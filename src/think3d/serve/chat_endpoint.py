@@ -217,4 +217,6 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
 
 def served_name(model_spec: str) -> str:
     """``think3d/<backend model>``: what ``/v1/models`` lists."""
-    return f"think3d/{model_spec.partition(':')[2].partition('@')[0] or model_spec}"
+    from think3d.models.spec import parse_model_spec
+
+    return f"think3d/{parse_model_spec(model_spec).model or model_spec}"
