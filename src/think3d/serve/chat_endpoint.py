@@ -28,6 +28,7 @@ from think3d.agent import Task, Think3DAgent
 from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
 from think3d.images import decode_image
 from think3d.limits import MAX_REQUEST_BYTES, MAX_REQUEST_IMAGES
+from think3d.models.spec import parse_model_spec
 
 try:
     from starlette.applications import Starlette
@@ -217,6 +218,4 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
 
 def served_name(model_spec: str) -> str:
     """``think3d/<backend model>``: what ``/v1/models`` lists."""
-    from think3d.models.spec import parse_model_spec
-
     return f"think3d/{parse_model_spec(model_spec).model or model_spec}"
