@@ -60,13 +60,12 @@ def _da3(options: BackendOptions) -> Reconstructor:
             f"the da3 backend needs PyTorch and OpenCV ({exc.name} is missing): "
             "pip install 'think3d[recon]'"
         ) from exc
-    dtype = _torch_dtype(options.dtype)
     return DA3Reconstructor(
         weights=options.weights,
         preset=options.preset,
         device=options.device,
+        dtype=_torch_dtype(options.dtype),
         threads=options.threads,
-        **({} if dtype is None else {"dtype": dtype}),
     )
 
 

@@ -35,7 +35,7 @@ class DA3Reconstructor:
         device: ``"auto"``, ``"cpu"``, ``"cuda"``, ...
         process_res: the longer side of the network's input (official default 504).
         conf_percentile: the confidence filter (see :data:`DA3_CONF_PERCENTILE`).
-        dtype: ``torch.float32`` (default; the official network's function) or
+        dtype: ``torch.float32`` (default, also for ``None``; the official network's function) or
             ``torch.bfloat16`` (autocast: 0.3-0.6x the fp32 time on a CPU with bf16 support,
             at a few 1e-3 relative difference in depth with random weights; ``bench/da3.py
             --bf16`` measures it on your machine).
@@ -51,7 +51,7 @@ class DA3Reconstructor:
         device: str = "auto",
         process_res: int = DA3_PROCESS_RES,
         conf_percentile: float = DA3_CONF_PERCENTILE,
-        dtype: torch.dtype = torch.float32,
+        dtype: torch.dtype | None = None,
         network: DA3Network | torch.nn.Module | None = None,
         weights_id: str | None = None,
         threads: int | None = None,
@@ -59,7 +59,7 @@ class DA3Reconstructor:
         self.device = resolve_device(device)
         self.process_res = process_res
         self.conf_percentile = conf_percentile
-        self.dtype = dtype
+        self.dtype = dtype or torch.float32  # None: fp32, the official network's function
         self.threads = threads
         self._network = network
         if network is not None:
