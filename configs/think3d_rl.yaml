@@ -7,6 +7,8 @@ tools: true
 max_renders: 3                     # paper: K = 3
 render_size: 512                   # ours: the evaluation's render size (same inputs as eval)
 view_preset: ours                  # ours: the evaluation default; `paper` for Eq. 3/4 literally
+tool_set: think3d                  # paper: render_view alone (`spatial`: + the geometry tools, ours)
+max_tool_calls: 8                  # ours: the evaluation's text-tool budget (used only with text tools)
 num_generations: 8                 # paper: 8 rollouts per step
 global_batch_size: 8               # paper: batch size 8 (completions over all GPUs; per-device derived)
 gradient_accumulation_steps: 4     # paper

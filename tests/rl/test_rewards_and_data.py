@@ -269,9 +269,9 @@ def test_rl_views_reach_the_environment_and_its_schema():
 
     config = RLConfig(view_preset="paper")
     assert config.tool().view_preset == "paper"
-    env = environment_class(config.tool())()
-    assert env._tool.view_preset == "paper"
+    env = environment_class(config.toolset())()
+    assert env._tools.render.view_preset == "paper"
     assert "centroid" in type(env).render_view.__doc__
-    assert "backs away" in environment_class(RLConfig().tool()).render_view.__doc__
+    assert "backs away" in environment_class(RLConfig().toolset()).render_view.__doc__
     with pytest.raises(InvalidInputError, match="view_preset"):
         RLConfig(view_preset="literal")

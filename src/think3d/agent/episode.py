@@ -141,7 +141,8 @@ class ObservationStep:
     """What the model was shown after a tool call (or unasked, for injected views).
 
     ``error`` is set for invalid and refused calls (no image); ``render_number`` counts
-    successful renders from 1.
+    successful images (renders and maps) from 1; ``data`` is a spatial tool's JSON object
+    (:mod:`think3d.agent.toolset`), ``None`` for ``render_view``.
     """
 
     call: ToolCall | None
@@ -151,6 +152,12 @@ class ObservationStep:
     render_number: int | None = None
     error: str | None = None
     seconds: Mapping[str, float] = field(default_factory=dict)
+    data: Mapping[str, Any] | None = None
+
+    @property
+    def tool(self) -> str:
+        """The tool called (an injected view is a ``render_view``)."""
+        return "render_view" if self.call is None else self.call.name
 
 
 @dataclass(frozen=True, eq=False)
@@ -275,6 +282,7 @@ def _step_json(step: Step, image_ref) -> dict[str, Any]:
             "valid": step.error is None,
             "error": step.error,
             "arguments": None if step.args is None else step.args.to_json(),
+            "result": None if step.data is None else dict(step.data),
             "render_number": number,
             "image": None if step.image is None else image_ref(step.image, f"render_{number}"),
             "seconds": dict(step.seconds),

@@ -21,15 +21,14 @@ from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, Use
 from think3d.agent.prompts import render_prompt
 from think3d.agent.protocols import ProtocolName, build_messages, read_tool_calls, system_prompt
 from think3d.agent.scene_source import SceneSource
-from think3d.agent.tool import (
-    RENDER_SIZE,
-    RENDER_VIEW,
-    RenderArgs,
-    ToolError,
-    ToolSpec,
-    refusal,
-    render_tool_view,
-    validate_arguments,
+from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, RenderArgs, ToolError, ToolSpec
+from think3d.agent.toolset import (
+    DEFAULT_MAX_TOOL_CALLS,
+    PointBook,
+    ToolBudget,
+    ToolCallArgs,
+    ToolName,
+    ToolSet,
 )
 from think3d.answers import read_answer
 from think3d.errors import InvalidInputError, ModelError, Think3DError
@@ -103,6 +102,9 @@ class Think3DAgent:
         policy: exploration policy.
         tool: the render tool: one of its Table 3 rows (``RENDER_VIEW.ablated("table3-row3")``)
             and its view preset (``RENDER_VIEW.with_view_preset("paper")``).
+        tools: the tools offered (:data:`~think3d.agent.toolset.TOOL_NAMES`): render_view
+            alone is the paper's (``ToolSet.parse("spatial").names`` adds the spatial tools).
+        max_tool_calls: the text tools' budget (camera_pose, locate, measure), besides K.
         render_options: how points are drawn.
         reconstructor: what :meth:`scene_for` reconstructs a task's images with (``None``: the
             caller gives every scene, or the policy never renders).
@@ -118,6 +120,8 @@ class Think3DAgent:
     render_options: RenderOptions | None = None
     tool: ToolSpec = RENDER_VIEW
     reconstructor: Reconstructor | None = None
+    tools: tuple[ToolName, ...] = ("render_view",)
+    max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS
 
     def __post_init__(self) -> None:
         if self.protocol not in ("native", "text"):
@@ -128,16 +132,26 @@ class Think3DAgent:
             ("max_renders", self.max_renders, 0, 64),
             ("max_turns", 1 if self.max_turns is None else self.max_turns, 1, 256),
             ("render_size", self.render_size, 16, MAX_RENDER_SIDE),
+            ("max_tool_calls", self.max_tool_calls, 0, 64),
         ):
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise InvalidInputError(
                     f"{name}: must be an integer {low} to {high}, got {echo(value)}"
                 )
+        ToolSet(self.tools, self.tool)  # an unknown tool name fails here, not mid-run
+
+    @property
+    def toolset(self) -> ToolSet:
+        """The tools offered, with the render tool's settings."""
+        return ToolSet(self.tools, self.tool)
 
     @property
     def uses_tools(self) -> bool:
-        """The model is offered the render tool."""
-        return self.policy.name == "think3d" and self.max_renders > 0
+        """The model is offered tools: the think3d policy with a budget for one of them."""
+        if self.policy.name != "think3d":
+            return False
+        images = self.max_renders > 0 and self.toolset.draws_images
+        return images or (self.max_tool_calls > 0 and bool(self.toolset.text_tools))
 
     @property
     def needs_scene(self) -> bool:
@@ -177,6 +191,8 @@ class Think3DAgent:
                 "render_size": self.render_size,
                 "view_preset": self.tool.view_preset,
                 "ablation": self.tool.ablation,
+                "tools": self.toolset.label,
+                "max_tool_calls": self.max_tool_calls,
             },
         )
         started = time.perf_counter()
@@ -211,21 +227,23 @@ class Think3DAgent:
         # 2K + 2: every render may cost one invalid call before it, plus the answer turn and
         # one spare; invalid calls do not use the budget, so without a cap a model that keeps
         # writing bad calls would never stop.
-        return self.max_turns if self.max_turns is not None else 2 * self.max_renders + 2
+        calls = self.max_renders + (self.max_tool_calls if self.toolset.text_tools else 0)
+        return self.max_turns if self.max_turns is not None else 2 * calls + 2
 
     def _system_prompt(self, task: Task) -> str:
         return system_prompt(
-            self.tool if self.uses_tools else None,
+            self.toolset if self.uses_tools else None,
             len(task.images),
             self.max_renders,
             text_protocol=self.protocol == "text",
             video_frames=task.video_frames,
+            max_tool_calls=self.max_tool_calls,
         )
 
     def _ask(self, episode: Episode, tools: bool) -> ModelStep:
         messages = build_messages(episode, self.protocol, self.max_images)
         schemas = (
-            [self.tool.openai_schema(len(episode.task.images))]
+            self.toolset.openai_schemas(len(episode.task.images))
             if tools and self.protocol == "native"
             else None
         )
@@ -238,30 +256,29 @@ class Think3DAgent:
         return step
 
     def _explore(self, episode: Episode, scene: SceneSource) -> None:
-        # One rule with RL (rl.environment): the K-th render's caption says to answer now, the
-        # tool stays available, and a call beyond the budget is refused. After one refused
-        # round (RL's last tool iteration, K + 1) the model is asked once more without tools.
+        # One rule with RL (rl.environment): the K-th image's caption says to answer now, the
+        # tools stay available, and a call beyond its budget is refused. After one refused
+        # round (RL's last tool iteration) the model is asked once more without tools.
         tools = self.uses_tools
-        renders = 0
+        budget = ToolBudget(self.max_renders, self.max_tool_calls)
+        points = PointBook()  # locate's named points, for the rest of the episode
         for _ in range(self._turn_cap()):
             step = self._ask(episode, tools)
             if not step.tool_calls:
                 return  # the model answered (or stopped without an answer)
             refused = False
             for call in step.tool_calls:
-                if renders >= self.max_renders:
+                message = budget.refusal(call.name)
+                if message is not None:
                     episode.steps.append(
-                        ObservationStep(
-                            call=call,
-                            text=refusal(self.max_renders),
-                            error="budget exhausted",
-                        )
+                        ObservationStep(call=call, text=message, error="budget exhausted")
                     )
                     refused = True
                     continue
-                observation = self._execute(episode, scene, call, renders + 1)
+                observation = self._execute(episode, scene, call, budget, points)
                 episode.steps.append(observation)
-                renders += observation.image is not None
+                if observation.error is None:
+                    budget.spend(call.name)
             if refused:
                 break
         else:
@@ -270,49 +287,70 @@ class Think3DAgent:
         self._ask(episode, tools=False)
 
     def _execute(
-        self, episode: Episode, scene: SceneSource, call: ToolCall, number: int
-    ) -> ObservationStep:
-        checked = validate_arguments(call.payload, len(episode.task.images), call.name, self.tool)
-        if isinstance(checked, ToolError):
-            return ObservationStep(call=call, text=checked.message, error=checked.message)
-        return self._render(episode, scene, checked, number, call)
-
-    def _render(
         self,
         episode: Episode,
         scene: SceneSource,
-        args: RenderArgs,
+        call: ToolCall,
+        budget: ToolBudget,
+        points: PointBook,
+    ) -> ObservationStep:
+        checked = self.toolset.validate(call.name, call.payload, len(episode.task.images))
+        if isinstance(checked, ToolError):
+            return ObservationStep(call=call, text=checked.message, error=checked.message)
+        return self._run_tool(episode, scene, checked, budget.renders + 1, call, points)
+
+    def _run_tool(
+        self,
+        episode: Episode,
+        scene: SceneSource,
+        args: ToolCallArgs,
         number: int,
         call: ToolCall | None,
+        points: PointBook,
     ) -> ObservationStep:
+        """Execute a validated call (or an injected view, ``call`` = ``None``); ``number`` is
+        the render number an image would get."""
         loaded = scene.get()
         if loaded.reconstructed_now:
             episode.reconstruction = loaded.info
             episode.add_seconds("reconstruction", loaded.seconds)
         started = time.perf_counter()
-        # Timed apart from encoding: the report's efficiency table shows both.
-        result, text = render_tool_view(
-            self.tool,
-            loaded.scene,
-            args,
-            number,
-            self.render_size,
-            render_options=self.render_options,
-            budget=self.max_renders if call is not None else None,
-        )
-        rendered = time.perf_counter()
+        try:
+            output = self.toolset.execute(
+                loaded.scene,
+                args,
+                points,
+                render_number=number,
+                size=self.render_size,
+                render_options=self.render_options,
+                budget=self.max_renders if call is not None else None,
+            )
+        except InvalidInputError as exc:
+            if isinstance(args, RenderArgs):
+                raise  # a validated view that cannot be rendered is the scene's fault
+            # The geometry has no answer there (background, an unknown point): the model's.
+            message = f"Error: {exc}"
+            return ObservationStep(call=call, text=message, error=message)
+        done = time.perf_counter()
+        if output.image is None:
+            episode.add_seconds("geometry", done - started)
+            return ObservationStep(
+                call=call, text=output.text, data=output.data, seconds={"geometry": done - started}
+            )
         # JPEG: 5x faster to encode than PNG and a third of its bytes in every later request.
-        image = ImagePart(encode_image(result.image, "jpeg"))
+        image = ImagePart(encode_image(output.image, "jpeg"))
         encoded = time.perf_counter()
-        episode.add_seconds("render", rendered - started)
-        episode.add_seconds("encode", encoded - rendered)
+        # Timed apart from encoding: the report's efficiency table shows both.
+        episode.add_seconds("render", done - started)
+        episode.add_seconds("encode", encoded - done)
         return ObservationStep(
             call=call,
-            text=text,
-            args=args,
+            text=output.text,
+            args=args if isinstance(args, RenderArgs) else None,
             image=image,
             render_number=number,
-            seconds={"render": rendered - started, "encode": encoded - rendered},
+            data=output.data,
+            seconds={"render": done - started, "encode": encoded - done},
         )
 
     def _inject_views(self, episode: Episode, scene: SceneSource) -> None:
@@ -343,7 +381,9 @@ class Think3DAgent:
                 raise InvalidInputError(
                     f"fixed view camera {args.camera}: the task has {len(episode.task.images)}"
                 )
-            episode.steps.append(self._render(episode, scene, args, number, call=None))
+            episode.steps.append(
+                self._run_tool(episode, scene, args, number, call=None, points=PointBook())
+            )
         episode.steps.append(UserStep(render_prompt("injected_views", count=len(views))))
 
     def _self_refine(self, episode: Episode) -> None:

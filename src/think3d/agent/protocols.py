@@ -32,7 +32,7 @@ from collections.abc import Mapping
 from think3d._json import parse_json
 from think3d._tags import tag_bodies
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, UserStep
-from think3d.agent.tool import ToolSpec
+from think3d.agent.toolset import DEFAULT_MAX_TOOL_CALLS, ToolSet
 from think3d.limits import MAX_TOOL_CALLS
 from think3d.models.base import (
     ImagePart,
@@ -128,31 +128,39 @@ def build_messages(
 
 
 def system_prompt(
-    tool: ToolSpec | None,
+    tools: ToolSet | None,
     num_images: int,
     max_renders: int,
     *,
     text_protocol: bool = False,
     video_frames: bool = False,
+    max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS,
 ) -> str:
     """The system prompt: the images (``video_frames``: frames of one video, in order), the
-    tool (its own sentences, true for its variant and views; ``None``: no tool) and, for the
-    text protocol, its schema in Hermes form."""
+    tools (render_view's own sentences, true for its variant and views, then one line per
+    spatial tool; ``None``: no tools) and, for the text protocol, their schemas in Hermes form."""
     from think3d.agent.prompts import render_prompt
 
+    render = tools.render if tools is not None and "render_view" in tools.names else None
     return render_prompt(
         "system",
         num_images=num_images,
         video_frames=video_frames,
-        tools=tool is not None,
-        tool_lines=tool.sentences() if tool is not None else [],
+        render_tool=render is not None,
+        tool_lines=render.sentences() if render is not None else [],
+        geometry_lines=tools.prompt_lines() if tools is not None else [],
         max_renders=max_renders,
-        text_protocol=tool is not None and text_protocol,
-        # The same schema the native protocol sends, so both protocols describe one tool.
-        # ensure_ascii=False: as Qwen's template writes it (``tool | tojson``), so the text
-        # protocol's system prompt is the one RL renders from the same schema.
-        tool_schema=(
-            "" if tool is None else json.dumps(tool.openai_schema(num_images), ensure_ascii=False)
+        max_tool_calls=max_tool_calls,
+        text_tools=tools is not None and bool(tools.text_tools),
+        map_tool=tools is not None and "top_down_map" in tools.names,
+        text_protocol=tools is not None and text_protocol,
+        # The same schemas the native protocol sends, one per line as Qwen's template writes
+        # them (``tool | tojson``, hence ensure_ascii=False), so the text protocol's system
+        # prompt is the one RL renders from the same schemas.
+        tool_schema=""
+        if tools is None
+        else "\n".join(
+            json.dumps(schema, ensure_ascii=False) for schema in tools.openai_schemas(num_images)
         ),
     )
 

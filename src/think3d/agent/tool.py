@@ -38,6 +38,9 @@ __all__ = [
     "ToolSpec",
     "ViewPreset",
     "caption",
+    "check_camera",
+    "coerce_number",
+    "read_arguments",
     "refusal",
     "render_tool_view",
     "validate_arguments",
@@ -382,14 +385,9 @@ def validate_arguments(
         return ToolError(
             f"Error: unknown tool {echo(name)}; the only tool is {spec.name}: {allowed}."
         )
-    arguments = raw
-    if isinstance(raw, str):
-        # An empty string is how some servers send "no arguments": report the missing ones.
-        arguments, problem = parse_json(raw) if raw.strip() else ({}, None)
-        if problem is not None:
-            return ToolError(f"Error: the arguments are not valid JSON ({problem}); {allowed}.")
-    if not isinstance(arguments, dict):
-        return ToolError(f"Error: the arguments must be a JSON object; {allowed}.")
+    arguments = read_arguments(raw, allowed)
+    if isinstance(arguments, ToolError):
+        return arguments
     missing = [key for key in spec.arguments if key not in arguments]
     if missing:
         return ToolError(f"Error: missing argument(s) {', '.join(missing)}; {allowed}.")
@@ -400,24 +398,16 @@ def validate_arguments(
         shown = ", ".join(extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
         return ToolError(f"Error: unknown argument(s) {shown}; {allowed}.")
     # Without camera choice (Table 3 rows 1-2) every view is anchored at camera 1.
-    camera = _number(arguments["camera"]) if spec.camera_choice else 1.0
-    if camera is None or camera != int(camera):
-        return ToolError(
-            f"Error: camera must be an integer from 1 to {num_cameras}, got "
-            f"{echo(arguments['camera'])}."
-        )
-    if not 1 <= camera <= num_cameras:
-        return ToolError(
-            f"Error: camera {int(camera)} does not exist; cameras are numbered "
-            f"1 to {num_cameras} (one per input image)."
-        )
+    camera = check_camera(arguments["camera"], num_cameras) if spec.camera_choice else 1
+    if isinstance(camera, ToolError):
+        return camera
     mode = arguments["mode"]
     mode = mode.strip().lower() if isinstance(mode, str) else mode  # "Global " is not a mistake
     if mode not in spec.modes:
         return ToolError(f"Error: mode must be {modes}, got {echo(arguments['mode'])}.")
     angles = {}
     for key, (low, high) in (("azimuth", AZIMUTH_RANGE), ("elevation", ELEVATION_RANGE)):
-        value = _number(arguments[key])
+        value = coerce_number(arguments[key])
         if value is None:
             return ToolError(
                 f"Error: {key} must be a number of degrees, got {echo(arguments[key])}."
@@ -428,11 +418,43 @@ def validate_arguments(
             )
         angles[key] = value
     return RenderArgs(
-        camera=int(camera), mode=mode, azimuth=angles["azimuth"], elevation=angles["elevation"]
+        camera=camera, mode=mode, azimuth=angles["azimuth"], elevation=angles["elevation"]
     )
 
 
-def _number(value: object) -> float | None:
+def read_arguments(raw: object, allowed: str) -> dict[str, Any] | ToolError:
+    """A call's arguments as an object: ``raw`` itself, or the JSON object a string holds
+    (an empty string is how some servers send "no arguments"); ``allowed`` (what a correct
+    call looks like) ends every error."""
+    arguments = raw
+    if isinstance(raw, str):
+        arguments, problem = parse_json(raw) if raw.strip() else ({}, None)
+        if problem is not None:
+            return ToolError(f"Error: the arguments are not valid JSON ({problem}); {allowed}.")
+    if not isinstance(arguments, dict):
+        return ToolError(f"Error: the arguments must be a JSON object; {allowed}.")
+    return arguments
+
+
+def check_camera(value: object, num_cameras: int, name: str = "camera") -> int | ToolError:
+    """An input camera's number (an integer, an integral float or a numeric string) in
+    1..``num_cameras``, or the error that says what was wrong."""
+    camera = coerce_number(value)
+    if camera is None or camera != int(camera):
+        return ToolError(
+            f"Error: {name} must be an integer from 1 to {num_cameras}, got {echo(value)}."
+        )
+    if not 1 <= camera <= num_cameras:
+        return ToolError(
+            f"Error: {name} {int(camera)} does not exist; cameras are numbered "
+            f"1 to {num_cameras} (one per input image)."
+        )
+    return int(camera)
+
+
+def coerce_number(value: object) -> float | None:
+    """A model's number: an int, a float or a numeric string (a trailing ° allowed), finite;
+    ``None`` for anything else (booleans, huge ints, 65+ character strings)."""
     if isinstance(value, bool):
         return None
     if isinstance(value, int | float):

@@ -37,6 +37,7 @@ from typing import Any
 
 from think3d.agent.build import build_tool
 from think3d.agent.tool import RENDER_SIZE, ToolSpec, ViewPreset
+from think3d.agent.toolset import DEFAULT_MAX_TOOL_CALLS, ToolSet
 from think3d.errors import InvalidInputError
 from think3d.limits import MAX_RENDER_SIDE, MAX_TURN_TOKENS, echo
 
@@ -58,6 +59,8 @@ SOURCES = {
     "format_weight": "paper (lambda_fmt = 1)",
     "loss_type": "paper (GRPO)",
     "render_size": "ours (the evaluation's render size, so training sees evaluation's inputs)",
+    "tool_set": "paper (render_view alone; `spatial` adds the geometry tools, ours)",
+    "max_tool_calls": "ours (the evaluation's text-tool budget; used only with text tools)",
     "views": "ours (the evaluation default; 'paper' for Eq. 3/4 literally)",
     "max_completion_length": "ours (derived from max_turn_tokens, K and render_size)",
     "beta": "authors' script (0.001; the earlier supplement says 0.05)",
@@ -102,6 +105,9 @@ class RLConfig:
         max_renders: the budget K.
         render_size: long side of renders in pixels (the evaluation's, by default).
         view_preset: ``"ours"`` or ``"paper"`` views (as ``think3d eval --views``).
+        tool_set: the tools rollouts offer (as ``think3d eval --tools``): ``think3d``,
+            ``spatial`` or a comma-separated list.
+        max_tool_calls: the text tools' budget, besides K (as ``--max-tool-calls``).
         num_generations: rollouts per prompt (GRPO group size).
         global_batch_size: completions per micro-step over all processes.
         gradient_accumulation_steps: micro-steps per optimizer step.
@@ -132,6 +138,8 @@ class RLConfig:
     max_renders: int = 3
     render_size: int = RENDER_SIZE
     view_preset: ViewPreset = "ours"
+    tool_set: str = "think3d"
+    max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS
     num_generations: int = 8
     global_batch_size: int = 8
     gradient_accumulation_steps: int = 4
@@ -172,6 +180,8 @@ class RLConfig:
                 raise InvalidInputError(f"{name}: must be ≥ 1, got {getattr(self, name)}")
         if self.max_renders < 0:
             raise InvalidInputError("max_renders: must be ≥ 0")
+        if not 0 <= self.max_tool_calls <= 64:
+            raise InvalidInputError("max_tool_calls: must be 0 to 64")
         if not 16 <= self.render_size <= MAX_RENDER_SIDE:
             raise InvalidInputError(f"render_size: must be 16 to {MAX_RENDER_SIDE}")
         if self.max_completion_length is not None and self.max_completion_length < 1:
@@ -195,11 +205,20 @@ class RLConfig:
                 f"{self.gradient_accumulation_steps}) must be a multiple of num_generations "
                 f"({self.num_generations}), so that each optimizer step holds whole groups"
             )
-        self.tool()  # validates views
+        self.toolset()  # validates views and tool names
 
     def tool(self) -> ToolSpec:
         """The render tool rollouts use (the evaluation's, with these views)."""
         return build_tool(view_preset=self.view_preset)
+
+    def toolset(self) -> ToolSet:
+        """The tools rollouts offer (the evaluation's :class:`ToolSet` of that name)."""
+        return ToolSet.parse(self.tool_set, self.tool())
+
+    @property
+    def text_tool_calls(self) -> int:
+        """The text tools' budget when the set has any, else 0."""
+        return self.max_tool_calls if self.toolset().text_tools else 0
 
     @property
     def completion_budget(self) -> int:
@@ -209,7 +228,13 @@ class RLConfig:
         if not self.tools:
             return self.max_turn_tokens
         render_tokens = math.ceil(self.render_size / 32) ** 2 + 40
-        return (self.max_renders + 1) * self.max_turn_tokens + self.max_renders * render_tokens
+        # A text tool's sentence is about 60 tokens.
+        calls = self.max_renders + self.text_tool_calls
+        return (
+            (calls + 1) * self.max_turn_tokens
+            + self.max_renders * render_tokens
+            + self.text_tool_calls * 80
+        )
 
     def batch_plan(self, num_processes: int, num_rows: int) -> BatchPlan:
         """The per-device batch and the step counts for ``num_processes`` processes."""
@@ -263,7 +288,7 @@ class RLConfig:
             "reward_weights": [1.0, self.format_weight],  # R = R_ans + λ_fmt R_fmt
             # K renders, plus one call past the budget that the environment refuses, so the
             # model learns the refusal rather than being cut off mid-call.
-            "max_tool_calling_iterations": self.max_renders + 1,
+            "max_tool_calling_iterations": self.max_renders + self.text_tool_calls + 1,
             "use_vllm": self.use_vllm,
             "vllm_mode": self.vllm_mode,
             "bf16": self.bf16,

@@ -1,33 +1,36 @@
 """The Think3D-RL environment for TRL's ``environment_factory``: one instance per rollout.
 
-Its one public method, ``render_view``, is the agent's tool: the same validation, error
-messages, captions, budget and renderer (imported from :mod:`think3d.agent` and
-:mod:`think3d.render`, never copied). Heavy state (loaded scenes) lives in the instance and is
-shared through a per-process cache; episode state is set by ``reset(**row)``.
+Its public methods are the agent's tools (TRL turns public methods into tools): ``render_view``
+and, with a spatial tool set, ``camera_pose``, ``locate``, ``measure`` and ``top_down_map``.
+Validation, error messages, captions, budgets and execution are the evaluation's own
+(:class:`~think3d.agent.toolset.ToolSet`, :class:`~think3d.agent.toolset.ToolBudget`), never
+copied. Heavy state (loaded scenes) is shared through a per-process cache; episode state (the
+budgets, the named points, the log) is set by ``reset(**row)``.
 """
 
 from __future__ import annotations
 
 import functools
+import types
+from collections.abc import Callable
 from typing import Any
 
 from PIL import Image
 
-from think3d.agent.tool import (
-    RENDER_SIZE,
-    RENDER_VIEW,
-    RenderArgs,
-    ToolError,
-    ToolSpec,
-    refusal,
-    render_tool_view,
+from think3d.agent.tool import RENDER_SIZE, RenderArgs, ToolError
+from think3d.agent.toolset import (
+    DEFAULT_MAX_TOOL_CALLS,
+    THINK3D_TOOLS,
+    PointBook,
+    ToolBudget,
+    ToolSet,
 )
-from think3d.agent.tool import validate_arguments as _validate
+from think3d.errors import InvalidInputError
 from think3d.images import decode_image, encode_image
 from think3d.limits import bounded
 from think3d.scene import Scene, load_scene
 
-__all__ = ["Think3DEnv", "environment_class"]
+__all__ = ["Think3DEnv", "ToolEnvironment", "environment_class"]
 
 
 # Per process, shared by every rollout: 8 rollouts of one prompt load its scene once. 64
@@ -37,98 +40,182 @@ def _scene(path: str) -> Scene:
     return load_scene(path)
 
 
-class Think3DEnv:
-    """One rollout over a cached scene.
+Observation = list[dict[str, Any]] | str
+
+
+class ToolEnvironment:
+    """One rollout over a cached scene; :func:`environment_class` adds the tool methods of a
+    tool set (:class:`Think3DEnv` is the paper's: ``render_view`` alone).
 
     Args:
         max_renders: the render budget K, as in evaluation.
         render_size: long side of each render (its image tokens count towards TRL's
             ``max_completion_length``).
-        tool: the render tool (its Table 3 row and its views), as in evaluation.
+        tools: the tool set (its render tool: Table 3 row and views), as in evaluation.
+        max_tool_calls: the text tools' budget, as in evaluation.
+
+    ``log`` holds one entry per call: the tool, the arguments (bounded), ``valid``, and the
+    error, or the render number (and ``view`` for render_view), or a spatial tool's JSON
+    ``result``.
     """
 
     def __init__(
-        self, max_renders: int = 3, render_size: int = RENDER_SIZE, tool: ToolSpec = RENDER_VIEW
+        self,
+        max_renders: int = 3,
+        render_size: int = RENDER_SIZE,
+        tools: ToolSet = THINK3D_TOOLS,
+        max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS,
     ) -> None:
-        self._max_renders = max_renders
+        self._tools = tools
         self._render_size = render_size
-        self._tool = tool
         self._scene_path: str | None = None
+        self._budget = ToolBudget(max_renders, max_tool_calls)
+        self._points = PointBook()
         self.log: list[dict[str, Any]] = []
-        self.renders = 0
+
+    @property
+    def renders(self) -> int:
+        return self._budget.renders
 
     def reset(self, **row: Any) -> str | None:
         """Start an episode on the row's scene (``row["scene"]``: a scene ``.npz`` path)."""
         self._scene_path = str(row["scene"])
+        self._budget = ToolBudget(self._budget.max_renders, self._budget.max_tool_calls)
+        self._points = PointBook()
         self.log = []
-        self.renders = 0
         return None
 
-    def render_view(
-        self, camera: int, mode: str, azimuth: float, elevation: float
-    ) -> list[dict[str, Any]] | str:
-        given = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
+    def _call(self, name: str, given: dict[str, Any]) -> Observation:
         # The log repeats what the model sent only as bounded text (a 1 MB mode string,
         # a 400-digit camera): it lives as long as the rollout.
-        arguments = {key: bounded(value) for key, value in given.items()}
-        if self.renders >= self._max_renders:
-            message = refusal(self._max_renders)
-            self.log.append({"arguments": arguments, "valid": False, "error": message})
+        entry: dict[str, Any] = {
+            "tool": name,
+            "arguments": {key: _bounded(value) for key, value in given.items()},
+        }
+        self.log.append(entry)
+        message = self._budget.refusal(name)
+        if message is None:
+            scene = self._loaded()
+            checked = self._tools.validate(name, given, scene.num_cameras)
+            if isinstance(checked, ToolError):
+                message = checked.message
+            else:
+                try:
+                    output = self._tools.execute(
+                        scene,
+                        checked,
+                        self._points,
+                        render_number=self._budget.renders + 1,
+                        size=self._render_size,
+                        budget=self._budget.max_renders,
+                    )
+                except InvalidInputError as exc:
+                    message = f"Error: {exc}"
+        if message is not None:
+            entry.update(valid=False, error=message)
             return message
-        checked = _validate(given, self._num_cameras(), spec=self._tool)
-        if isinstance(checked, ToolError):
-            self.log.append({"arguments": arguments, "valid": False, "error": checked.message})
-            return checked.message
-        return self._observation(checked, arguments)
-
-    # TRL would build the tool's JSON schema from this signature and docstring; train()
-    # replaces it with evaluation's own schema (rl.train.use_tool_schemas), which has the
-    # enums and bounds a docstring cannot express. The docstring is the tool's description.
-    render_view.__doc__ = RENDER_VIEW.docstring()
-
-    def _num_cameras(self) -> int:
-        return self._loaded().num_cameras
+        self._budget.spend(name)
+        entry["valid"] = True
+        if output.image is None:
+            entry["result"] = output.data
+            return output.text
+        entry["render"] = self._budget.renders
+        if output.data is not None:
+            entry["result"] = output.data
+        if isinstance(checked, RenderArgs):
+            entry["view"] = checked.to_json()
+        # The JPEG evaluation sends (agent.loop), decoded: the policy learns on the pixels it
+        # is evaluated on.
+        image = decode_image(encode_image(output.image, "jpeg"))
+        return [
+            {"type": "image", "image": Image.fromarray(image)},
+            {"type": "text", "text": output.text},
+        ]
 
     def _loaded(self) -> Scene:
         if self._scene_path is None:
-            raise RuntimeError("Think3DEnv.reset(scene=...) must be called before a render")
+            raise RuntimeError("Think3DEnv.reset(scene=...) must be called before a tool call")
         return _scene(self._scene_path)
 
-    def _observation(self, args: RenderArgs, arguments: dict[str, Any]) -> list[dict[str, Any]]:
-        self.renders += 1
-        result, text = render_tool_view(
-            self._tool,
-            self._loaded(),
-            args,
-            self.renders,
-            self._render_size,
-            budget=self._max_renders,
+
+def _bounded(value: Any) -> Any:
+    if isinstance(value, list | tuple):
+        return [bounded(item) for item in value[:8]]
+    return bounded(value)
+
+
+# The tools as methods: TRL calls them by name with the model's arguments. Their signatures
+# are what TRL would build a schema from; use_tool_schemas gives it the evaluation's instead.
+def _render_view(
+    self: ToolEnvironment, camera: int, mode: str, azimuth: float, elevation: float
+) -> Observation:
+    given = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
+    return self._call("render_view", given)
+
+
+def _camera_pose(self: ToolEnvironment, camera: int, relative_to: int = 1) -> Observation:
+    return self._call("camera_pose", {"camera": camera, "relative_to": relative_to})
+
+
+def _locate(
+    self: ToolEnvironment,
+    camera: int,
+    x: float | None = None,
+    y: float | None = None,
+    box: list[float] | None = None,
+    label: str | None = None,
+) -> Observation:
+    given = {"camera": camera, "x": x, "y": y, "box": box, "label": label}
+    return self._call("locate", {key: value for key, value in given.items() if value is not None})
+
+
+def _measure(self: ToolEnvironment, a: str, b: str, facing: str | None = None) -> Observation:
+    given = {"a": a, "b": b, "facing": facing}
+    return self._call("measure", {key: value for key, value in given.items() if value is not None})
+
+
+def _top_down_map(self: ToolEnvironment) -> Observation:
+    return self._call("top_down_map", {})
+
+
+_METHODS: dict[str, Callable[..., Observation]] = {
+    "render_view": _render_view,
+    "camera_pose": _camera_pose,
+    "locate": _locate,
+    "measure": _measure,
+    "top_down_map": _top_down_map,
+}
+
+
+def environment_class(
+    tools: ToolSet, max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS
+) -> type[ToolEnvironment]:
+    """An environment class whose public tool methods are exactly the tools of ``tools``,
+    each with its description as docstring (what TRL shows the model), over the evaluation's
+    tools with the run's views."""
+
+    # A class per tool set, not an argument: TRL instantiates the factory without arguments
+    # and finds the tools among the class's public functions.
+    def __init__(
+        self: ToolEnvironment, max_renders: int = 3, render_size: int = RENDER_SIZE
+    ) -> None:
+        ToolEnvironment.__init__(self, max_renders, render_size, tools, max_tool_calls)
+
+    namespace: dict[str, Any] = {"__init__": __init__, "__doc__": ToolEnvironment.__doc__}
+    for name in tools.names:
+        method = _METHODS[name]
+        # A fresh function per class, so that its docstring is this set's own.
+        copy = types.FunctionType(
+            method.__code__, method.__globals__, name, method.__defaults__, method.__closure__
         )
-        # The JPEG evaluation sends (agent.loop), decoded: the policy learns on the pixels it
-        # is evaluated on.
-        image = decode_image(encode_image(result.image, "jpeg"))
-        self.log.append(
-            {"arguments": arguments, "valid": True, "render": self.renders, "view": args.to_json()}
-        )
-        return [{"type": "image", "image": Image.fromarray(image)}, {"type": "text", "text": text}]
+        copy.__kwdefaults__, copy.__annotations__ = method.__kwdefaults__, method.__annotations__
+        copy.__doc__ = tools.docstring(name)
+        copy.__qualname__ = f"Think3DEnv.{name}"
+        namespace[name] = copy
+    cls = type("Think3DEnv", (ToolEnvironment,), namespace)
+    cls.__qualname__ = "Think3DEnv"
+    return cls
 
 
-def environment_class(tool: ToolSpec) -> type[Think3DEnv]:
-    """A :class:`Think3DEnv` whose tool (and ``render_view`` docstring, TRL's tool schema) is
-    ``tool``: the evaluation's tool with the run's views."""
-
-    # A subclass per tool, not an argument: TRL instantiates the factory without arguments and
-    # reads the schema from the class's method.
-    class _Env(Think3DEnv):
-        def __init__(self, max_renders: int = 3, render_size: int = RENDER_SIZE) -> None:
-            super().__init__(max_renders, render_size, tool)
-
-        def render_view(
-            self, camera: int, mode: str, azimuth: float, elevation: float
-        ) -> list[dict[str, Any]] | str:
-            return super().render_view(camera, mode, azimuth, elevation)
-
-        render_view.__doc__ = tool.docstring()
-
-    _Env.__name__ = _Env.__qualname__ = "Think3DEnv"
-    return _Env
+Think3DEnv = environment_class(THINK3D_TOOLS)
+"""The paper's environment: ``render_view`` alone, the evaluation's default views."""

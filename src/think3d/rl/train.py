@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d.agent.protocols import system_prompt, task_layout
-from think3d.agent.tool import ToolSpec
+from think3d.agent.toolset import ToolSet
 from think3d.answers import offered_letters
 from think3d.errors import InvalidInputError, MissingDependencyError
 from think3d.rl.config import RLConfig
@@ -50,14 +50,16 @@ def build_dataset(rows: Sequence[dict[str, Any]], config: RLConfig) -> Any:
     from think3d.agent.episode import encode_task_images
     from think3d.images import decode_image
 
-    tool = config.tool() if config.tools else None
+    tools = config.toolset() if config.tools else None
     records = []
     for row in rows:
         images = [
             Image.fromarray(decode_image(part.data))
             for part in encode_task_images(list(row["images"]))
         ]
-        system = system_prompt(tool, len(images), config.max_renders)
+        system = system_prompt(
+            tools, len(images), config.max_renders, max_tool_calls=config.max_tool_calls
+        )
         layout = task_layout(
             row["question"],
             row.get("options") or {},
@@ -89,25 +91,25 @@ def build_dataset(rows: Sequence[dict[str, Any]], config: RLConfig) -> Any:
     return Dataset.from_list(records)
 
 
-def use_tool_schemas(trainer: Any, tool: ToolSpec, counts: Sequence[int]) -> None:
-    """Give each environment of ``trainer`` the evaluation's JSON schema of the tool
-    (:meth:`~think3d.agent.tool.ToolSpec.openai_schema`, with its enums and camera bounds).
+def use_tool_schemas(trainer: Any, tools: ToolSet, counts: Sequence[int]) -> None:
+    """Give each environment of ``trainer`` the evaluation's JSON schemas of the tools
+    (:meth:`~think3d.agent.toolset.ToolSet.openai_schemas`, with their enums and bounds).
 
     TRL renders a tool's schema from the method's signature and docstring, which cannot say
     "mode is global or ego" or "camera 1 to N"; it renders (and parses replies with) whatever
     its per-environment tool list holds, and calls the environment's methods by name from a
     separate table. So the schemas replace the methods in that list: rendering and parsing
-    see evaluation's schema, calls still reach ``render_view``. ``_env_tools`` is private to
+    see evaluation's schemas, calls still reach the methods. ``_env_tools`` is private to
     TRL, pinned exactly for this reason; a missing attribute fails loudly.
     """
-    tools = getattr(trainer, "_env_tools", None)
-    if not isinstance(tools, dict):
+    table = getattr(trainer, "_env_tools", None)
+    if not isinstance(table, dict):
         raise MissingDependencyError(
             "this TRL has no per-environment tool list (GRPOTrainer._env_tools); install the "
             "version think3d pins: pip install 'think3d[rl]'"
         )
     for count in counts:
-        tools[environment_name(count)] = [tool.openai_schema(count)]
+        table[environment_name(count)] = tools.openai_schemas(count)
 
 
 def _turns(completion: Any) -> list[str]:
@@ -212,7 +214,7 @@ def train(
     factory: dict[str, Any] | None = None
     counts = sorted({len(row["images"]) for row in rows})
     if config.tools:
-        environment = environment_class(config.tool())
+        environment = environment_class(config.toolset(), config.max_tool_calls)
         # TRL calls a factory once per rollout slot; the class holds the tool (views and Table
         # 3 row). One name per image count: each has its own schema (use_tool_schemas).
         make = environment_factory or (lambda: environment(config.max_renders, config.render_size))
@@ -236,7 +238,7 @@ def train(
         callbacks=list(callbacks) or None,
     )
     if config.tools:
-        use_tool_schemas(trainer, config.tool(), counts)
+        use_tool_schemas(trainer, config.toolset(), counts)
     trainer.train()
     # TRL keeps the metrics in memory only; `think3d rl plot` reads them from this file.
     output = Path(config.output_dir)
