@@ -16,6 +16,7 @@ from think3d.agent.episode import Episode, Task
 from think3d.agent.loop import Policy, PolicyName, Think3DAgent
 from think3d.agent.scene_source import SceneSource
 from think3d.agent.tool import RENDER_VIEW, Ablation, ToolSpec, ViewPreset
+from think3d.agent.toolset import DEFAULT_MAX_TOOL_CALLS, ToolSet
 from think3d.answers import lettered
 from think3d.errors import InvalidInputError
 from think3d.images import ImageInput, load_inputs
@@ -55,6 +56,9 @@ class AgentSettings:
         ablation: a Table 3 row, or ``None`` for the full tool.
         backend: how a task's scene is reconstructed when the policy renders; ``None`` when
             every scene is given (``ask --scene``).
+        tools: the tool set: ``think3d`` (render_view alone, the paper's), ``spatial`` (with
+            camera_pose, locate, measure and top_down_map) or a comma-separated list.
+        max_tool_calls: the text tools' budget per episode, besides K.
     """
 
     model: str
@@ -69,6 +73,8 @@ class AgentSettings:
     view_preset: ViewPreset = "ours"
     ablation: Ablation | None = None
     backend: BackendOptions | None = field(default_factory=BackendOptions)
+    tools: str = "think3d"
+    max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS
 
     def __post_init__(self) -> None:
         if not self.model:
@@ -86,6 +92,7 @@ class AgentSettings:
         for name, count in (("max_tokens", self.max_tokens), ("max_images", self.max_images)):
             if count is not None and (isinstance(count, bool) or count < 1):
                 raise InvalidInputError(f"{name}: must be ≥ 1, got {count}")
+        ToolSet.parse(self.tools)  # an unknown tool fails before any model is built
 
 
 def build_agent(settings: AgentSettings) -> Think3DAgent:
@@ -110,6 +117,8 @@ def build_agent(settings: AgentSettings) -> Think3DAgent:
         max_images=settings.max_images,
         policy=Policy(settings.policy),
         tool=build_tool(settings.ablation, settings.view_preset),
+        tools=ToolSet.parse(settings.tools).names,
+        max_tool_calls=settings.max_tool_calls,
     )
     # A policy that never renders gets no reconstructor: no-tools and self-refine baselines
     # then run without weights or PyTorch installed.

@@ -121,6 +121,8 @@ def evaluate(
         "ablation": settings.agent.ablation,
         "views": settings.agent.view_preset,
         "max_renders": agent.max_renders,
+        "tools": agent.toolset.label,
+        "max_tool_calls": agent.max_tool_calls,
         "max_tokens": settings.agent.max_tokens,
         "max_images": settings.agent.max_images,
         "backend": settings.agent.backend.name if settings.agent.backend else None,

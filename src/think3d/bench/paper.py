@@ -48,6 +48,7 @@ class PaperProtocol:
     max_tokens: int = MAX_TURN_TOKENS
     views: str = "paper"
     backend: str = "pi3"
+    tools: str = "think3d"
 
 
 PAPER_PROTOCOL = PaperProtocol()
@@ -370,6 +371,8 @@ def _differences(settings: Mapping[str, Any], row: PaperRow) -> tuple[tuple[str,
             ("K =", row.max_renders, settings.get("max_renders")),
             ("views", PAPER_PROTOCOL.views, settings.get("views")),
             ("backend", PAPER_PROTOCOL.backend, settings.get("backend")),
+            # Runs from before tool sets existed had render_view alone: the paper's set.
+            ("tools", PAPER_PROTOCOL.tools, settings.get("tools", "think3d")),
         ]
     differences = []
     for name, paper, run in expected:

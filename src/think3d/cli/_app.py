@@ -101,6 +101,20 @@ MaxImagesOption = Annotated[
         "older renders are dropped from the context, and the model told so [default: none].",
     ),
 ]
+ToolsOption = Annotated[
+    str,
+    typer.Option(
+        "--tools",
+        help="think3d (render_view alone: the paper's), spatial (+ camera_pose, locate, "
+        "measure, top_down_map) or a comma-separated list, e.g. render_view,camera_pose.",
+    ),
+]
+MaxToolCallsOption = Annotated[
+    int,
+    typer.Option(
+        min=0, max=64, help="Budget of the text tools (camera_pose, locate, measure), besides K."
+    ),
+]
 MaxTokensOption = Annotated[
     int, typer.Option(min=1, help="Tokens per model turn (the paper's 1,024).")
 ]

@@ -2,7 +2,10 @@
 
 Tools: ``reconstruct`` (images or a video → a scene id, through the reconstruction cache),
 ``open_scene`` (a scene ``.npz`` → a scene id), ``render_view`` (the Think3D tool: same
-validation, error texts, captions and renderer as the agent), ``scene_info`` and
+validation, error texts, captions and renderer as the agent), the spatial tools
+``camera_pose``, ``locate``, ``measure`` and ``top_down_map`` (the agent's own, from
+:class:`~think3d.agent.toolset.ToolSet`; their JSON object is the structured content, and
+``locate``'s named points live per scene id for the server's life), ``scene_info`` and
 ``list_scenes``. Paths a client sends must lie inside the roots named on the command line.
 A scene id is the content address of the scene (the cache key of a reconstruction, the SHA-256
 of an opened file), so the same inputs always give the same id.
@@ -16,6 +19,7 @@ scene's cameras :data:`~think3d.limits.MAX_SCENE_CAMERAS`.
 """
 
 # No `from __future__ import annotations`: the SDK reads the tools' annotations at runtime.
+import base64
 import hashlib
 import hmac
 import os
@@ -26,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import anyio
+from mcp_types import CallToolResult, ImageContent, TextContent
 
 from think3d._io import inside
 from think3d.agent.tool import (
@@ -35,6 +40,7 @@ from think3d.agent.tool import (
     render_tool_view,
     validate_arguments,
 )
+from think3d.agent.toolset import TOOL_SETS, PointBook, ToolSet
 from think3d.errors import (
     InvalidInputError,
     MissingDependencyError,
@@ -54,7 +60,12 @@ except ImportError as exc:  # the CLI imports this module only for `think3d mcp`
         "think3d mcp needs the MCP SDK: pip install 'think3d[serve]'"
     ) from exc
 
-__all__ = ["SceneStore", "build_mcp_server"]
+__all__ = ["SPATIAL_TOOLS", "SceneStore", "build_mcp_server"]
+
+SPATIAL_TOOLS = ToolSet(TOOL_SETS["spatial"])
+"""What MCP serves: every tool, each taking the ``scene_id`` as ``render_view`` does."""
+
+_SCENE_ID = " scene_id: from reconstruct or open_scene."
 
 
 @dataclass
@@ -75,7 +86,11 @@ class SceneStore:
     backends: BackendPool = field(default_factory=BackendPool)
     scenes: dict[str, Scene] = field(default_factory=dict)
     renders: dict[str, int] = field(default_factory=dict)
+    points: dict[str, PointBook] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
+    # Held while a spatial tool runs (named points are numbered in call order); apart from
+    # _lock, which the event loop takes, so that a running tool never stalls the loop.
+    tool_lock: threading.Lock = field(default_factory=threading.Lock)
     _limiter: Any = None
 
     async def run(self, work: Any) -> Any:
@@ -135,6 +150,11 @@ class SceneStore:
             )
         return scene
 
+    def point_book(self, scene_id: str) -> PointBook:
+        """The named points of a scene (P1, P2, ...), for the server's life."""
+        with self._lock:
+            return self.points.setdefault(scene_id, PointBook())
+
     def next_render(self, scene_id: str) -> int:
         with self._lock:
             self.renders[scene_id] = self.renders.get(scene_id, 0) + 1
@@ -162,7 +182,10 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         instructions=(
             "Reconstruct a scene once from a few photos or a video (reconstruct, or open_scene "
             "for a saved .npz), then render novel views of it with render_view to reason about "
-            "space. " + " ".join(RENDER_VIEW.sentences())
+            "space. " + " ".join(RENDER_VIEW.sentences()) + " Geometry from the same "
+            "reconstruction: camera_pose (one camera seen from another), locate (point into an "
+            "input image, 0-1000 coordinates, to get a named 3D point P1, P2, ...), measure "
+            "(distance and direction between points and cameras) and top_down_map."
         ),
     )
 
@@ -250,6 +273,68 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
             f"elevation={checked.elevation:g}"
         )
         return [Image(data=data, format="png"), f"{caption} [{pose}; scene {scene_id[:12]}]"]
+
+    async def spatial(scene_id: str, name: str, arguments: dict[str, Any]) -> CallToolResult:
+        """One spatial tool call: the agent's validation and execution; the sentence as
+        text (with the map's image), the JSON object as structured content."""
+        try:
+            scene = store.get(scene_id)
+        except Think3DError as exc:
+            raise fail(exc) from None
+        given = {key: value for key, value in arguments.items() if value is not None}
+        checked = SPATIAL_TOOLS.validate(name, given, scene.num_cameras)
+        if isinstance(checked, ToolError):
+            raise MCPToolError(checked.message)
+        points = store.point_book(scene_id)
+        number = store.next_render(scene_id) if name == "top_down_map" else 0
+
+        def work() -> tuple[str, dict[str, Any] | None, bytes | None]:
+            with store.tool_lock:
+                output = SPATIAL_TOOLS.execute(
+                    scene, checked, points, render_number=number, size=render_size
+                )
+            image = None if output.image is None else encode_image(output.image, "png")
+            return output.text, output.data, image
+
+        try:
+            text, data, image = await store.run(work)
+        except InvalidInputError as exc:
+            raise MCPToolError(f"Error: {exc}") from None
+        content: list[Any] = [TextContent(type="text", text=text)]
+        if image is not None:
+            content.insert(
+                0,
+                ImageContent(
+                    type="image", data=base64.b64encode(image).decode(), mime_type="image/png"
+                ),
+            )
+        return CallToolResult(content=content, structured_content=data)
+
+    @server.tool(description=SPATIAL_TOOLS.description("camera_pose") + _SCENE_ID)
+    async def camera_pose(scene_id: str, camera: int, relative_to: int = 1) -> CallToolResult:
+        return await spatial(
+            scene_id, "camera_pose", {"camera": camera, "relative_to": relative_to}
+        )
+
+    @server.tool(description=SPATIAL_TOOLS.description("locate") + _SCENE_ID)
+    async def locate(
+        scene_id: str,
+        camera: int,
+        x: float | None = None,
+        y: float | None = None,
+        box: list[float] | None = None,
+        label: str | None = None,
+    ) -> CallToolResult:
+        arguments = {"camera": camera, "x": x, "y": y, "box": box, "label": label}
+        return await spatial(scene_id, "locate", arguments)
+
+    @server.tool(description=SPATIAL_TOOLS.description("measure") + _SCENE_ID)
+    async def measure(scene_id: str, a: str, b: str, facing: str | None = None) -> CallToolResult:
+        return await spatial(scene_id, "measure", {"a": a, "b": b, "facing": facing})
+
+    @server.tool(description=SPATIAL_TOOLS.description("top_down_map") + _SCENE_ID)
+    async def top_down_map(scene_id: str) -> CallToolResult:
+        return await spatial(scene_id, "top_down_map", {})
 
     @server.tool()
     def scene_info(scene_id: str) -> dict[str, Any]:
