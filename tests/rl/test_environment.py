@@ -48,3 +48,49 @@ def test_hostile_arguments_are_error_observations_with_a_bounded_echo(room, tmp_
         message = env.render_view(**arguments)
         assert isinstance(message, str) and message.startswith("Error:") and len(message) < 400
     assert env.renders == 0 and all(len(repr(e)) < 1000 for e in env.log)
+
+
+def test_a_spatial_environment_exposes_each_tool_with_the_evaluations_results(room, tmp_path):
+    from think3d.agent.toolset import PointBook, ToolSet
+    from think3d.rl.config import RLConfig
+    from think3d.rl.environment import environment_class
+    from think3d.spatial import camera_pose
+
+    config = RLConfig(tool_set="spatial", max_tool_calls=2)
+    cls = environment_class(config.toolset(), config.max_tool_calls)
+    public = [n for n in dir(cls) if not n.startswith("_") and callable(getattr(cls, n))]
+    assert public == ["camera_pose", "locate", "measure", "render_view", "reset", "top_down_map"]
+    assert "0 to 1000" in cls.locate.__doc__ and "Args:" in cls.locate.__doc__
+    assert Think3DEnv.render_view.__doc__ == cls.render_view.__doc__  # one description
+    # Only the listed tools: an ablation set has no render_view for TRL to find.
+    ablated = environment_class(ToolSet.parse("camera_pose"))
+    assert not hasattr(ablated, "render_view") and hasattr(ablated, "camera_pose")
+    env = cls(max_renders=1, render_size=64)
+    env.reset(scene=str(room.save(tmp_path / "room.npz")))
+    pose = env.camera_pose(camera=2)
+    assert pose == camera_pose(room, 2, 1).sentence()
+    assert env.log[-1]["result"] == camera_pose(room, 2, 1).to_json()
+    missed = env.locate(camera=1, x=500, y=2)  # background: an error observation
+    assert missed.startswith("Error: locate: camera 1's image shows no surface")
+    located = env.locate(camera=1, box=[400, 400, 600, 700], label="table")
+    assert located.startswith("P1 (table) is ")
+    # The text budget (2) is used up by the two valid calls; the image budget is separate.
+    assert env.measure(a="camera 1", b="table").startswith("Refused: the budget of 2 geometry")
+    drawn = env.top_down_map()
+    assert drawn[0]["type"] == "image" and drawn[1]["text"].startswith("Render 1: top-down map.")
+    assert "You have used all 1 render" in drawn[1]["text"]
+    assert env.top_down_map().startswith("Refused: the render budget of 1")
+    assert [e["valid"] for e in env.log] == [True, False, True, False, True, False]
+    assert env.log[2]["result"]["point"] == "P1" and env.log[4]["result"]["orientation"]
+    env.reset(scene=str(tmp_path / "room.npz"))
+    assert env.log == [] and env._points == PointBook()
+    # TRL's tool iterations: K renders + the text budget + one refused call; its tool lists
+    # get the evaluation's schemas, one per tool.
+    assert config.grpo_arguments(1)["max_tool_calling_iterations"] == 3 + 2 + 1
+    from types import SimpleNamespace
+
+    from think3d.rl.train import use_tool_schemas
+
+    trainer = SimpleNamespace(_env_tools={})
+    use_tool_schemas(trainer, config.toolset(), [4])
+    assert trainer._env_tools["cameras-4"] == config.toolset().openai_schemas(4)

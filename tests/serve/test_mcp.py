@@ -59,7 +59,10 @@ def test_tools_schemas_renders_and_errors_in_process(folder: Path, tmp_path: Pat
             return tools, opened, rendered, bad_camera, outside, unknown, listed
 
     tools, opened, rendered, bad_camera, outside, unknown, listed = asyncio.run(session())
-    assert set(tools) == {"reconstruct", "open_scene", "render_view", "scene_info", "list_scenes"}
+    assert set(tools) == {
+        "reconstruct", "open_scene", "render_view", "scene_info", "list_scenes",
+        "camera_pose", "locate", "measure", "top_down_map",
+    }  # fmt: skip
     schema = tools["render_view"].input_schema
     assert schema["properties"]["camera"]["type"] == "integer"
     assert set(schema["required"]) == {"scene_id", "camera", "mode", "azimuth", "elevation"}
@@ -242,3 +245,65 @@ def test_hostile_inputs_are_tool_errors_that_say_what_is_wrong(folder: Path, tmp
         result = results[key]
         assert result.is_error and phrase in result.content[0].text, (key, result.content)
         assert len(result.content[0].text) < 600
+
+
+def test_spatial_tools_give_the_agents_json_as_structured_content(folder: Path):
+    from think3d.agent.toolset import PointBook, ToolSet
+    from think3d.scene import load_scene
+    from think3d.spatial import camera_pose
+
+    server = build_mcp_server(SceneStore(roots=[folder]), render_size=128)
+    room = load_scene(folder / "room.npz")
+
+    async def session():
+        async with Client(server) as client:
+            tools = {t.name: t for t in (await client.list_tools()).tools}
+            scene_id = await client.call_tool("open_scene", {"path": "room.npz"})
+            scene_id = scene_id.structured_content["scene_id"]
+            results = {}
+            for name, arguments in (
+                ("camera_pose", {"camera": 2}),
+                ("locate", {"camera": 1, "box": [400, 400, 600, 700], "label": "table"}),
+                ("locate", {"camera": 1, "x": 500, "y": 2}),
+                ("measure", {"a": "camera 2", "b": "table", "facing": "camera 1"}),
+                ("measure", {"a": "P9", "b": "camera 1"}),
+                ("top_down_map", {}),
+                ("camera_pose", {"camera": 9}),
+            ):
+                results.setdefault(name, []).append(
+                    await client.call_tool(name, {"scene_id": scene_id, **arguments})
+                )
+            # A second locate on the same scene id: the points persist across calls.
+            again = await client.call_tool(
+                "locate", {"scene_id": scene_id, "camera": 2, "x": 500, "y": 600}
+            )
+            return tools, results, again
+
+    tools, results, again = asyncio.run(session())
+    assert "0 to 1000" in tools["locate"].description
+    assert "scene_id" in tools["measure"].input_schema["required"]
+    # The agent's own execution gives the same JSON (the trajectory's) for the same calls.
+    expected = ToolSet.parse("spatial")
+    points = PointBook()
+    pose = results["camera_pose"][0]
+    assert pose.structured_content == camera_pose(room, 2, 1).to_json()
+    assert pose.content[0].text == camera_pose(room, 2, 1).sentence()
+    located, background = results["locate"]
+    table = expected.execute(
+        room, expected.validate("locate", {"camera": 1, "box": [400, 400, 600, 700],
+                                           "label": "table"}, 4), points, render_number=1,
+    )  # fmt: skip
+    assert located.structured_content == table.data and located.content[0].text == table.text
+    assert background.is_error and "no surface" in background.content[0].text
+    measured, unknown = results["measure"]
+    assert measured.structured_content["from"] == "camera 2"
+    assert measured.structured_content["to"] == "P1" and not measured.is_error
+    assert unknown.is_error and "unknown place 'P9'" in unknown.content[0].text
+    (drawn,) = results["top_down_map"]
+    assert drawn.content[0].mime_type == "image/png" and pixels(drawn.content[0]).shape == (
+        128, 128, 3,
+    )  # fmt: skip
+    assert set(drawn.structured_content) == {"units_per_pixel", "orientation"}
+    assert results["camera_pose"][1].is_error
+    assert "camera 9 does not exist" in results["camera_pose"][1].content[0].text
+    assert again.structured_content["point"] == "P2"
