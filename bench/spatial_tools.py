@@ -31,7 +31,7 @@ def main() -> None:
         "measure (facing)": lambda: measure(
             scene, Place.of_camera(scene, 1), Place.of_point(point), Place.of_camera(scene, 2)
         ),
-        "top_down_map (a render)": lambda: top_down_map(scene, (point,), size=512),
+        "top_down_map (a render)": lambda: top_down_map(scene, (Place.of_point(point),), size=512),
     }
     first = scene.camera(1)
     print(

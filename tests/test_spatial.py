@@ -10,7 +10,7 @@ import pytest
 from think3d.errors import InvalidInputError
 from think3d.geometry import gravity_up, heading_angle, look_at
 from think3d.scene import Camera, Scene
-from think3d.spatial import camera_pose, locate
+from think3d.spatial import Place, camera_pose, locate
 from think3d.synthetic import pinhole, scene_from_boxes
 
 from .conftest import sense_boxes, sense_cameras
@@ -269,7 +269,7 @@ def test_named_points_appear_on_the_map(boxes_scene):
     x, y = _grounded(camera, np.array([0.0, 0.1, 2.5]))
     point = locate(boxes_scene, 1, x=x, y=y, name="P1")
     plain = top_down_map(boxes_scene, size=256)
-    marked = top_down_map(boxes_scene, (point,), size=256)
+    marked = top_down_map(boxes_scene, (Place.of_point(point),), size=256)
     marker = np.all(marked.image == np.array(_MARKER_COLOR, np.uint8), axis=-1)
     assert marker.sum() > 20 and not np.all(plain.image == np.array(_MARKER_COLOR), axis=-1).any()
     (u, v), _ = (value[0] for value in marked.camera.project(np.array([point.position_world])))

@@ -14,6 +14,7 @@ cameras' up directions), angles are degrees, and lengths are in the scene's unit
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -425,12 +426,11 @@ def _nice_length(target: float) -> float:
     return max(step * power for step in (1.0, 2.0, 5.0) if step * power <= target)
 
 
-def top_down_map(
-    scene: Scene, points: tuple[LocatedPoint, ...] = (), size: int = 512
-) -> TopDownMap:
+def top_down_map(scene: Scene, points: Sequence[Place] = (), size: int = 512) -> TopDownMap:
     """The scene from above, gravity up (:func:`~think3d.geometry.gravity_up`), oriented so
     that camera 1's heading points to the top of the image: every input camera as a numbered
-    frustum (camera 1 highlighted), every named point as a labelled cross, a scale bar.
+    frustum (camera 1 highlighted), every named point (``points``, e.g.
+    ``Place.of_point(located)``) as a labelled cross, a scale bar.
 
     What lies higher than the highest input camera by more than a tenth of the scene's radius
     (a ceiling) is cut away, so rooms are seen into. ``units_per_pixel`` holds at the height
@@ -469,7 +469,7 @@ def top_down_map(
     draw_camera_glyphs(image, scene, camera, anchor=1)
     for point in points:
         (u, v), _ = (value[0] for value in camera.project(np.array([point.position_world])))
-        draw_marker(image, point.point, float(u), float(v))
+        draw_marker(image, point.name, float(u), float(v))
     units_per_pixel = half / (size / 2)
     units = scene_units(scene)
     bar = _nice_length(0.25 * size * units_per_pixel)

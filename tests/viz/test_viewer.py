@@ -170,3 +170,38 @@ def test_a_trajectorys_cache_key_or_image_never_reaches_outside_its_folder(
     demo_room(64, 48).save(room_file)
     inputs = open_view_inputs(room_file, episode_folder)
     assert inputs.views and all(view.image is None for view in inputs.views)  # not the secret
+
+
+def test_an_episodes_spatial_tools_are_drawn_and_the_panel_draws_the_map(room, room_images,
+                                                                          tmp_path):  # fmt: skip
+    from think3d.agent.toolset import ToolSet
+    from think3d.viz.trajectory_page import trajectory_html
+
+    calls = [
+        {"name": "camera_pose", "arguments": {"camera": 3, "relative_to": 1}},
+        {"name": "locate", "arguments": {"camera": 1, "box": [400, 400, 600, 700], "label": "table"}},
+        {"name": "top_down_map", "arguments": {}},
+    ]  # fmt: skip
+    task = Task.from_images(room_images, "Where?", {"A": "l", "B": "r"}, id="q9")
+    with ChatServer([reply("", calls), reply("<answer>A</answer>")]) as server:
+        agent = Think3DAgent(make_model(server), tools=ToolSet.parse("spatial").names)
+        episode = agent.run(task, SceneSource.fixed(room))
+    folder = tmp_path / "episode"
+    episode.save(folder)
+    page = trajectory_html(folder)
+    assert "locate result" in page and "&quot;point&quot;: &quot;P1&quot;" in page
+    inputs = open_view_inputs(room.save(tmp_path / "room.npz"), folder)
+    assert [r.tool for r in inputs.tool_results] == ["camera_pose", "locate", "top_down_map"]
+    viewer = Think3DViewer(inputs.scene, port=free_port(), tool_results=inputs.tool_results)
+    try:
+        located = episode.steps[2].data
+        assert np.allclose(viewer.handles["point 2"].position, located["position_world"])
+        line = viewer.handles["pose 1"].points[0]
+        assert np.allclose(line, [room.camera(1).t, room.camera(3).t], atol=1e-6)
+        assert viewer.handles["map 3"].image.shape == inputs.tool_results[2].image.shape
+        assert '"tool": "locate"' in viewer.handles["tool results"].value
+        drawn = viewer.show_map()  # the panel's button: the tool on the scene, P1 marked
+        assert drawn.shape == (512, 512, 3)
+        assert json.loads(viewer.call.value)["name"] == "top_down_map"
+    finally:
+        viewer.stop()

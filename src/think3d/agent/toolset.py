@@ -571,7 +571,8 @@ class ToolSet:
             return ToolOutput("render_view", text, args, image=result.image)
         if isinstance(args, MapArgs):
             # A map needs room for its labels and scale bar: at least 64 pixels.
-            drawn = top_down_map(scene, tuple(points.points), size=max(64, size))
+            places = [Place.of_point(point) for point in points.points]
+            drawn = top_down_map(scene, places, size=max(64, size))
             text = f"Render {render_number}: top-down map. {drawn.sentence()}"
             if budget is not None and render_number == budget:
                 from think3d.agent.prompts import render_prompt

@@ -51,7 +51,8 @@ class TrajectoryImage:
 @dataclass(frozen=True)
 class TrajectoryStep:
     """One saved step: ``kind`` is ``model`` (a reply and its tool calls), ``observation``
-    (a tool result or an injected view) or ``user`` (an instruction of the loop)."""
+    (a tool result or an injected view) or ``user`` (an instruction of the loop). An
+    observation names its ``tool``; a spatial tool's JSON object is its ``result``."""
 
     kind: Literal["model", "observation", "user"]
     text: str
@@ -63,6 +64,8 @@ class TrajectoryStep:
     arguments: RenderArgs | None = None
     render_number: int | None = None
     image: TrajectoryImage | None = None
+    tool: str = "render_view"
+    result: Mapping[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -87,8 +90,13 @@ class Trajectory:
 
     @property
     def renders(self) -> list[TrajectoryStep]:
-        """The observations that carry a render, in order."""
+        """The observations that carry a render_view view, in order."""
         return [s for s in self.steps if s.kind == "observation" and s.arguments is not None]
+
+    @property
+    def tool_results(self) -> list[TrajectoryStep]:
+        """The spatial tools' successful results (each with its JSON object), in order."""
+        return [s for s in self.steps if s.kind == "observation" and s.result is not None]
 
 
 def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
@@ -143,6 +151,8 @@ def _step(folder: Path, step: Mapping[str, Any]) -> TrajectoryStep:
         image = step.get("image")
         number = step.get("render_number")
         counted = isinstance(number, int) and not isinstance(number, bool)
+        call = _mapping(step.get("call"))
+        result = step.get("result")
         return TrajectoryStep(
             "observation",
             _text(step.get("text")),
@@ -151,6 +161,8 @@ def _step(folder: Path, step: Mapping[str, Any]) -> TrajectoryStep:
             arguments=RenderArgs.from_json(step.get("arguments")),
             render_number=number if counted else None,
             image=None if not image else _image(folder, image),
+            tool=_text(call.get("name")) if call else "render_view",
+            result=result if isinstance(result, dict) and step.get("valid") is True else None,
         )
     return TrajectoryStep("user", _text(step.get("text")))
 

@@ -245,6 +245,7 @@ def view(
         max_points=max_points,
         title=inputs.title,
         heatmap=inputs.heatmap,
+        tool_results=inputs.tool_results,
     )
     output.print(
         f"think3d viewer on [bold]{viewer.url}[/] ({inputs.scene.num_points:,} points, ready in "

@@ -58,7 +58,8 @@ def trajectory_html(folder: str | os.PathLike[str]) -> str:
         f"<h1>Episode {_text(episode.task_id)}</h1>",
         f"<p class='meta'>model {_text(episode.model_id)} · policy {_text(episode.policy)} · "
         f"protocol {_text(episode.protocol)} · status {_text(episode.status)} · renders "
-        f"{len(episode.renders)}</p>",
+        f"{sum(s.render_number is not None for s in episode.steps if s.kind == 'observation')}"
+        "</p>",
         "<h2>Question</h2>",
         f"<pre>{_text(episode.question)}</pre>",
     ]
@@ -118,8 +119,13 @@ def _step_html(step: TrajectoryStep) -> str:
             if step.image is not None
             else f"<pre>{_text(step.text)}</pre>"
         )
-        origin = "tool result" if step.from_call else "injected view"
-        return f"<div class='step {kind}'><b>{origin}</b>{image}</div>"
+        origin = f"{_text(step.tool)} result" if step.from_call else "injected view"
+        data = (
+            ""
+            if step.result is None
+            else f"<pre class='meta'>{_text(json.dumps(step.result, indent=1))}</pre>"
+        )
+        return f"<div class='step {kind}'><b>{origin}</b>{image}{data}</div>"
     return f"<div class='step user'><b>user</b><pre>{_text(step.text)}</pre></div>"
 
 

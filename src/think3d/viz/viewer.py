@@ -5,19 +5,23 @@ even subsample), every input camera as a frustum (its image on the image plane, 
 axes (OpenCV, camera 1 at the origin), and a panel with the tool's own controls whose image is
 exactly what ``render_view`` returns for them, with the virtual camera drawn as a frustum. With a
 trajectory, each render the model asked for is a numbered frustum carrying its image, and a
-slider steps through them; with an eval run, every requested viewpoint of the run is drawn.
+slider steps through them; the spatial tools' results are drawn too (named points as labelled
+markers, each ``camera_pose`` as a line from the reference camera to the camera, the map in the
+panel, every call's JSON); with an eval run, every requested viewpoint of the run is drawn.
+The panel's "top-down map" button runs the ``top_down_map`` tool on the scene.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from think3d._checks import is_number
 from think3d.agent.tool import (
     RENDER_SIZE,
     RENDER_VIEW,
@@ -35,12 +39,46 @@ from think3d.scene import Camera, Scene
 if TYPE_CHECKING:
     from think3d.bench.results import ResultRow
 
-__all__ = ["Think3DViewer", "ViewInputs", "episode_views", "open_view_inputs", "run_views"]
+__all__ = [
+    "Think3DViewer",
+    "ToolResultView",
+    "ViewInputs",
+    "episode_tool_results",
+    "episode_views",
+    "open_view_inputs",
+    "run_views",
+]
 
 _INPUT_COLOR = (40, 90, 200)
 _ANCHOR_COLOR = (230, 140, 0)
 _VIRTUAL_COLOR = (220, 30, 30)
 _RENDER_COLOR = (30, 160, 60)
+_POINT_COLOR = (230, 20, 20)
+_POSE_COLOR = (250, 180, 0)
+
+
+@dataclass(frozen=True)
+class ToolResultView:
+    """A spatial tool's result in an episode: the tool, its sentence, its JSON object and
+    (for the map) its saved image."""
+
+    tool: str
+    text: str
+    data: Mapping[str, Any]
+    image: np.ndarray | None = None
+
+
+def episode_tool_results(trajectory: Trajectory) -> list[ToolResultView]:
+    """A saved episode's spatial tool results, in order."""
+    return [
+        ToolResultView(
+            step.tool,
+            step.text,
+            step.result or {},
+            load_image(step.image.path) if step.image and step.image.path else None,
+        )
+        for step in trajectory.tool_results
+    ]
 
 
 def _viser() -> Any:
@@ -103,6 +141,7 @@ class Think3DViewer:
     render_size: int = RENDER_SIZE
     title: str = "think3d"
     heatmap: np.ndarray | None = None
+    tool_results: Sequence[ToolResultView] = ()
     handles: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -113,6 +152,8 @@ class Think3DViewer:
         self._add_panel()
         if self.views:
             self._add_views()
+        if self.tool_results:
+            self._add_tool_results()
         if self.heatmap is not None:
             self.server.gui.add_image(self.heatmap, label="azimuth x elevation of the requests")
         self.update()
@@ -189,6 +230,26 @@ class Think3DViewer:
         def _(event: Any) -> None:
             event.client.add_notification("tool call", self.call.value, auto_close_seconds=8)
 
+        draw_map = gui.add_button("top-down map")
+        draw_map.on_click(lambda _event: self.show_map())
+
+    def show_map(self) -> np.ndarray:
+        """Run the ``top_down_map`` tool on the scene (with the episode's named points) and
+        show its image and JSON in the panel."""
+        from think3d.spatial import Place, top_down_map
+
+        places = []
+        for result in self.tool_results:  # the episode's named points, where it found them
+            position = _position(result.data.get("position_world"))
+            if result.tool == "locate" and position is not None:
+                places.append(Place(str(result.data.get("point", "?"))[:12], tuple(position)))
+        drawn = top_down_map(self.scene, places, size=max(64, self.render_size))
+        if "map" not in self.handles:
+            self.handles["map"] = self.server.gui.add_image(drawn.image, label="top_down_map")
+        self.handles["map"].image = drawn.image
+        self.call.value = json.dumps({"name": "top_down_map", "result": drawn.to_json()})
+        return drawn.image
+
     def arguments(self) -> RenderArgs:
         return RenderArgs(
             camera=int(self.camera.value),
@@ -235,8 +296,59 @@ class Think3DViewer:
             handle.color = _VIRTUAL_COLOR if other.number == number else _RENDER_COLOR
         self.update()
 
+    def _add_tool_results(self) -> None:
+        """Named points as labelled markers, camera poses as lines between frustums, maps and
+        every call's JSON in the panel. The values come from a file: only well-formed ones are
+        drawn."""
+        lines: list[str] = []
+        for number, result in enumerate(self.tool_results, start=1):
+            lines.append(json.dumps({"tool": result.tool, "result": dict(result.data)}))
+            data = result.data
+            if result.tool == "locate" and _position(data.get("position_world")) is not None:
+                position = _position(data["position_world"])
+                name = f"{data.get('point', '?')}" + (
+                    f" ({data['label']})" if isinstance(data.get("label"), str) else ""
+                )
+                self.handles[f"point {number}"] = self.server.scene.add_icosphere(
+                    f"/points_named/{number}", radius=self.size * 0.12, color=_POINT_COLOR,
+                    position=position,
+                )  # fmt: skip
+                self.server.scene.add_label(
+                    f"/points_named/{number}/label", name[:60], position=position
+                )
+            elif result.tool == "camera_pose":
+                ends = [
+                    _camera_number(data.get(key), self.scene) for key in ("relative_to", "camera")
+                ]
+                if None not in ends:
+                    start, end = (self.scene.camera(k).t for k in ends if k is not None)
+                    self.handles[f"pose {number}"] = self.server.scene.add_line_segments(
+                        f"/poses/{number}", np.array([[start, end]], dtype=np.float32),
+                        colors=_POSE_COLOR, thickness=self.size * 0.05,
+                    )  # fmt: skip
+            elif result.image is not None:
+                self.handles[f"map {number}"] = self.server.gui.add_image(
+                    result.image, label=f"{result.tool} ({number})"
+                )
+        self.handles["tool results"] = self.server.gui.add_text(
+            "spatial tool results", "\n".join(lines), multiline=True, disabled=True
+        )
+
     def stop(self) -> None:
         self.server.stop()
+
+
+def _position(value: object) -> np.ndarray | None:
+    """Three finite numbers from a file, or ``None``."""
+    if not isinstance(value, list) or len(value) != 3 or not all(is_number(v) for v in value):
+        return None
+    return np.asarray(value, dtype=np.float64)
+
+
+def _camera_number(value: object, scene: Scene) -> int | None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        return None
+    return value if 1 <= value <= scene.num_cameras else None
 
 
 def _thumbnail(width: int, height: int, long_side: int = 160) -> tuple[int, int]:
@@ -262,6 +374,7 @@ class ViewInputs:
     views: list[EpisodeView] = field(default_factory=list)
     title: str = "think3d"
     heatmap: np.ndarray | None = None
+    tool_results: list[ToolResultView] = field(default_factory=list)
 
 
 def open_view_inputs(
@@ -310,7 +423,13 @@ def open_view_inputs(
         paths = [image.path for image in saved.images]
         images = [load_image(p) for p in paths if p is not None]
         usable = images if len(images) == len(paths) == scene.num_cameras else None
-        return ViewInputs(scene, usable, episode_views(saved), f"episode {saved.task_id}")
+        return ViewInputs(
+            scene,
+            usable,
+            episode_views(saved),
+            f"episode {saved.task_id}",
+            tool_results=episode_tool_results(saved),
+        )
     if scene_path is None:
         raise InvalidInputError("give a scene file, --trajectory DIR or --run DIR")
     return ViewInputs(load_scene(scene_path), title=scene_path.name)
