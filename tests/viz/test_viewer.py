@@ -177,11 +177,12 @@ def test_an_episodes_spatial_tools_are_drawn_and_the_panel_draws_the_map(room, r
     from think3d.agent.toolset import ToolSet
     from think3d.viz.trajectory_page import trajectory_html
 
+    table = {"camera": 1, "box": [400, 400, 600, 700], "label": "table"}
     calls = [
         {"name": "camera_pose", "arguments": {"camera": 3, "relative_to": 1}},
-        {"name": "locate", "arguments": {"camera": 1, "box": [400, 400, 600, 700], "label": "table"}},
+        {"name": "locate", "arguments": table},
         {"name": "top_down_map", "arguments": {}},
-    ]  # fmt: skip
+    ]
     task = Task.from_images(room_images, "Where?", {"A": "l", "B": "r"}, id="q9")
     with ChatServer([reply("", calls), reply("<answer>A</answer>")]) as server:
         agent = Think3DAgent(make_model(server), tools=ToolSet.parse("spatial").names)

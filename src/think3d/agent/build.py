@@ -77,7 +77,7 @@ class AgentSettings:
     max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS
 
     def __post_init__(self) -> None:
-        if not self.model:
+        if not self.model and self.policy != "geometry":
             raise InvalidInputError(
                 "model: a model spec is required, e.g. openai:gpt-4.1 or "
                 "openai:Qwen/Qwen3-VL-4B-Instruct@http://localhost:8000/v1"
@@ -100,19 +100,24 @@ def build_agent(settings: AgentSettings) -> Think3DAgent:
     fails before any reconstruction); a reconstructor is made only when the policy renders
     (building one is cheap: its network loads on the first reconstruction).
     """
+    from think3d.models.base import Model, NoModel
     from think3d.models.spec import create_model, parse_model_spec
 
-    spec = parse_model_spec(settings.model)
-    model = create_model(
-        spec,
-        api_key=settings.api_key,
-        timeout=settings.timeout,
-        temperature=settings.temperature,
-        max_tokens=settings.max_tokens,
-    )
+    model: Model = NoModel()
+    protocol = settings.protocol or "native"
+    if settings.policy != "geometry":  # the one policy that asks no model
+        spec = parse_model_spec(settings.model)
+        model = create_model(
+            spec,
+            api_key=settings.api_key,
+            timeout=settings.timeout,
+            temperature=settings.temperature,
+            max_tokens=settings.max_tokens,
+        )
+        protocol = settings.protocol or spec.default_protocol
     agent = Think3DAgent(
         model,
-        protocol=settings.protocol or spec.default_protocol,
+        protocol=protocol,
         max_renders=settings.max_renders,
         max_images=settings.max_images,
         policy=Policy(settings.policy),

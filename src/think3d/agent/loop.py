@@ -11,6 +11,7 @@ reconstructed or rendered with ``error``; what was done is kept either way.
 
 from __future__ import annotations
 
+import json
 import random
 import time
 from collections.abc import Sequence
@@ -24,6 +25,7 @@ from think3d.agent.scene_source import SceneSource
 from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, RenderArgs, ToolError, ToolSpec
 from think3d.agent.toolset import (
     DEFAULT_MAX_TOOL_CALLS,
+    CameraPoseArgs,
     PointBook,
     ToolBudget,
     ToolCallArgs,
@@ -35,14 +37,21 @@ from think3d.errors import InvalidInputError, ModelError, Think3DError
 from think3d.geometry import ViewMode
 from think3d.images import ImageInput, encode_image
 from think3d.limits import MAX_RENDER_SIDE, echo
-from think3d.models.base import ImagePart, Model, ToolCall
+from think3d.models.base import ImagePart, Model, ModelReply, ToolCall
 from think3d.recon.base import Reconstructor
 from think3d.render import RenderOptions
 
 __all__ = ["POLICIES", "Policy", "PolicyName", "Think3DAgent"]
 
 PolicyName = Literal[
-    "think3d", "no-tools", "self-refine", "self-review", "fixed", "random", "random-uniform"
+    "think3d",
+    "no-tools",
+    "self-refine",
+    "self-review",
+    "fixed",
+    "random",
+    "random-uniform",
+    "geometry",
 ]
 POLICIES: tuple[PolicyName, ...] = get_args(PolicyName)
 
@@ -68,8 +77,11 @@ class Policy:
             review that ends in an answer), ``fixed`` (render ``fixed_views`` without asking),
             ``random`` (the supplement's: ``random_views`` views drawn from
             :data:`RANDOM_CANDIDATES` at a random anchor camera), ``random-uniform`` (ours:
-            camera, mode and both angles drawn uniformly over their ranges). The random
-            draws are seeded by ``seed`` and the task id.
+            camera, mode and both angles drawn uniformly over their ranges), ``geometry``
+            (ours: no model; answers BLINK Multi-view's "did the camera move left or right"
+            from ``camera_pose`` of camera 2 seen from camera 1, isolating the
+            reconstruction's share of a score). The random draws are seeded by ``seed`` and
+            the task id.
     """
 
     name: PolicyName = "think3d"
@@ -161,7 +173,11 @@ class Think3DAgent:
             "random": self.policy.random_views,
             "random-uniform": self.policy.random_views,
         }
-        return self.uses_tools or injected.get(self.policy.name, 0) > 0
+        return (
+            self.uses_tools
+            or injected.get(self.policy.name, 0) > 0
+            or self.policy.name == "geometry"
+        )
 
     def scene_for(self, images: Sequence[ImageInput]) -> SceneSource:
         """The scene of a task over ``images``: reconstructed on the first render, through the
@@ -201,7 +217,9 @@ class Think3DAgent:
             # as the tool-using policy sees its own renders (then answers without tools).
             if self.policy.name in ("fixed", "random", "random-uniform"):
                 self._inject_views(episode, scene)
-            if self.policy.name in ("self-refine", "self-review"):
+            if self.policy.name == "geometry":
+                self._geometry(episode, scene)
+            elif self.policy.name in ("self-refine", "self-review"):
                 self._self_refine(episode)
             else:
                 self._explore(episode, scene)
@@ -385,6 +403,31 @@ class Think3DAgent:
                 self._run_tool(episode, scene, args, number, call=None, points=PointBook())
             )
         episode.steps.append(UserStep(render_prompt("injected_views", count=len(views))))
+
+    def _geometry(self, episode: Episode, scene: SceneSource) -> None:
+        """BLINK Multi-view's camera motion from the reconstruction alone: where camera 2
+        stands in camera 1's frame (``camera_pose``); moving right is a positive ``right``
+        (on an exact tie, a turn to the left, as an orbit to the right turns). The policy's
+        reasoning and answer are its one reply (no model is asked)."""
+        options = {text.strip().lower(): letter for letter, text in episode.task.options.items()}
+        if len(episode.task.images) < 2 or not {"left", "right"} <= options.keys():
+            text = (
+                "The geometry policy answers only whether the camera moved left or right "
+                "between two images (BLINK Multi-view); this question is not one."
+            )
+            episode.steps.append(ModelStep(reply=ModelReply(text=text), tool_calls=()))
+            return
+        arguments = {"camera": 2, "relative_to": 1}
+        call = ToolCall(id="geometry_0", name="camera_pose", arguments=json.dumps(arguments))
+        observation = self._run_tool(
+            episode, scene, CameraPoseArgs(**arguments), 1, call, PointBook()
+        )
+        episode.steps.append(observation)
+        assert observation.data is not None  # camera_pose of two cameras always answers
+        right, yaw = observation.data["position"]["right"], observation.data["yaw"]
+        moved = "right" if right > 0 or (right == 0 and yaw < 0) else "left"
+        text = f"{observation.text} The camera moved {moved}. <answer>{options[moved]}</answer>"
+        episode.steps.append(ModelStep(reply=ModelReply(text=text), tool_calls=()))
 
     def _self_refine(self, episode: Episode) -> None:
         self._ask(episode, tools=False)

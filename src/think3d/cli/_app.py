@@ -33,7 +33,14 @@ if TYPE_CHECKING:
 ViewPreset = Literal["ours", "paper"]
 ProtocolName = Literal["native", "text"]
 PolicyName = Literal[
-    "think3d", "no-tools", "self-refine", "self-review", "fixed", "random", "random-uniform"
+    "think3d",
+    "no-tools",
+    "self-refine",
+    "self-review",
+    "fixed",
+    "random",
+    "random-uniform",
+    "geometry",
 ]
 Ablation = Literal["table3-row1", "table3-row2", "table3-row3", "table3-row4"]
 Dtype = Literal["auto", "fp32", "bf16"]
@@ -74,7 +81,8 @@ PolicyOption = Annotated[
     typer.Option(
         help="think3d (the tool), or a baseline: no-tools, self-refine (the paper's: feedback "
         "and refinement prompts), self-review (ours), fixed, random (the supplement's: eight "
-        "candidate views), random-uniform (ours)."
+        "candidate views), random-uniform (ours), geometry (ours: no model; BLINK "
+        "Multi-view's left/right from camera_pose alone)."
     ),
 ]
 ViewsOption = Annotated[
@@ -156,7 +164,7 @@ def _model_name(spec: str) -> str:
     invalid spec is the spec parser's one-line error."""
     from think3d.models.spec import parse_model_spec
 
-    return parse_model_spec(spec).model
+    return parse_model_spec(spec).model if spec else "geometry (no model)"
 
 
 def _backend_options(
@@ -186,7 +194,7 @@ def _agent_settings(
     """The agent of a command line; the numbers typer cannot bound are checked by flag name."""
     from think3d.agent.build import AgentSettings
 
-    if not model:
+    if not model and options.get("policy") != "geometry":
         raise Think3DError(
             "--model is required, e.g. --model openai:gpt-4.1 or "
             "--model openai:Qwen/Qwen3-VL-4B-Instruct@http://localhost:8000/v1"

@@ -81,8 +81,10 @@ def score(
 @app.command("eval")
 def evaluate(
     benchmark: Annotated[str, typer.Option(help="mindcube, blink or vsibench.")],
-    model: Annotated[str, typer.Option(help="Model spec (see README).")],
     out: Annotated[Path, typer.Option(help="Run folder (rerun the command to resume).")],
+    model: Annotated[
+        str, typer.Option(help="Model spec (see README); none with --policy geometry.")
+    ] = "",
     subset: Annotated[
         str,
         typer.Option(help="mindcube: tiny (MindCube-1K) | sample-40; blink: val; vsibench: tiny."),

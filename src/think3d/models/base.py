@@ -19,6 +19,7 @@ __all__ = [
     "Message",
     "Model",
     "ModelReply",
+    "NoModel",
     "ProtocolName",
     "Role",
     "TextPart",
@@ -150,6 +151,22 @@ class ModelReply:
     latency_s: float = 0.0
     finish_reason: str | None = None
     attempts: int = 1
+
+
+@dataclass(frozen=True)
+class NoModel:
+    """The model of a policy that asks none (``--policy geometry`` answers from the
+    reconstruction): it records who answered and refuses to be asked."""
+
+    model_id: str = "none"
+
+    def settings(self) -> dict[str, Any]:
+        return {}
+
+    def generate(
+        self, messages: Sequence[Message], tools: Sequence[dict[str, Any]] | None
+    ) -> ModelReply:
+        raise InvalidInputError("this agent has no model (its policy answers without one)")
 
 
 @runtime_checkable
