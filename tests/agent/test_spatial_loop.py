@@ -143,3 +143,33 @@ def test_the_paper_set_is_unchanged_and_refuses_spatial_tools(task, scene_source
         observation.text
     )
     assert episode.settings["tools"] == "think3d"
+
+
+def test_results_and_reports_record_the_tool_set_and_its_calls(room, room_images, tmp_path):
+    from PIL import Image
+
+    from think3d.agent import SceneSource
+    from think3d.bench.datasets import Sample
+    from think3d.bench.report import tool_use
+    from think3d.bench.results import read_results
+    from think3d.bench.runner import run_eval
+
+    paths = []
+    for number, image in enumerate(room_images, start=1):
+        paths.append(str(tmp_path / f"{number}.png"))
+        Image.fromarray(image).save(paths[-1])
+    sample = Sample("q1", tuple(paths), "Where?", {"A": "left", "B": "right"}, "B", "among",
+                    {"benchmark": "mindcube"})  # fmt: skip
+    calls = [native("camera_pose", {"camera": 2}), native("locate", {"camera": 1, "x": 500,
+                                                                      "y": 2})]  # fmt: skip
+    with ChatServer([reply("", calls), reply("<answer>B</answer>")]) as server:
+        agent = Think3DAgent(make_model(server), tools=SPATIAL)
+        run_eval([sample], agent, tmp_path / "run", concurrency=1,
+                 scene_for=lambda sample, images: SceneSource.fixed(room))  # fmt: skip
+    (row,) = read_results(tmp_path / "run")
+    # The failed locate (background) is an invalid call, not a use.
+    assert (row.tools, dict(row.tool_calls), row.invalid_calls) == (
+        "spatial", {"camera_pose": 1}, 1,
+    )  # fmt: skip
+    use = tool_use([row])
+    assert use["tools"] == ["spatial"] and use["tool_calls_per_episode"] == {"camera_pose": 1.0}

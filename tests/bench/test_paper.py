@@ -125,6 +125,7 @@ def test_the_report_prints_paper_numbers_only_beneath_runs_with_the_papers_proto
         ({"max_tokens": 2048}, "tokens/turn 1024; this run: tokens/turn 2048"),
         ({"subset": "sample-40"}, "subset tiny; this run: subset sample-40"),
         ({"runs": 1}, "runs 3; this run: runs 1"),
+        ({"tools": "spatial"}, "tools think3d; this run: tools spatial"),
     ],
 )
 def test_every_protocol_setting_is_compared(tmp_path, change, difference):

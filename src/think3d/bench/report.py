@@ -236,8 +236,12 @@ def build_table(
 
 
 def tool_use(rows: Sequence[ResultRow]) -> dict[str, Any]:
-    """Renders per episode, the global/ego split, camera choices, tokens and latency."""
+    """The tool sets, renders and spatial tool calls per episode, the global/ego split,
+    camera choices, tokens and latency."""
     views = [v for r in rows for v in r.views]
+    calls: Counter[str] = Counter()
+    for row in rows:
+        calls.update(row.tool_calls)
     modes = Counter(v.mode for v in views)
     # Every stage is averaged over all episodes (a stage an episode skipped counts 0 s), so
     # the stages add up to the total: reconstruction happens once per question, or never.
@@ -246,6 +250,10 @@ def tool_use(rows: Sequence[ResultRow]) -> dict[str, Any]:
     tokens = [r.usage.total_tokens for r in rows if r.usage.total_tokens]
     return {
         "episodes": len(rows),
+        "tools": sorted({r.tools for r in rows}),
+        "tool_calls_per_episode": {
+            name: count / len(rows) for name, count in sorted(calls.items())
+        },
         "renders_per_episode": statistics.fmean(r.renders for r in rows) if rows else 0.0,
         "global_share": modes["global"] / len(views) if views else float("nan"),
         "ego_share": modes["ego"] / len(views) if views else float("nan"),
@@ -338,8 +346,9 @@ def write_report(
         "reconstruction counts 0 s for it).\n"
     )
     sections.append(
-        "| run | renders/episode | global | ego | tokens/sample | model s | reconstruction s "
-        "| render s | total s | unparsed | failures | answers read by |\n" + "|---" * 12 + "|"
+        "| run | tools | renders/episode | geometry calls/episode | global | ego | "
+        "tokens/sample | model s | reconstruction s | render s | total s | unparsed | failures "
+        "| answers read by |\n" + "|---" * 14 + "|"
     )
     for name, rows in runs.items():
         use = tool_use(rows)
@@ -348,8 +357,12 @@ def write_report(
         timing = " | ".join(
             f"{per.get(key, 0.0):.2f}" for key in ("model", "reconstruction", "render", "total")
         )
+        geometry = ", ".join(
+            f"{tool} {mean:.2f}" for tool, mean in use["tool_calls_per_episode"].items()
+        )
         sections.append(
-            f"| {name} | {use['renders_per_episode']:.2f} | "
+            f"| {name} | {', '.join(use['tools'])} | {use['renders_per_episode']:.2f} | "
+            f"{geometry or '0'} | "
             f"{_share(use['global_share'])} | {_share(use['ego_share'])} | "
             f"{use['tokens_per_sample']:.0f} | {timing} | {use['unparsed']} | "
             f"{use['failures']} | "

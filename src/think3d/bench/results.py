@@ -46,6 +46,8 @@ class ResultRow:
             (:func:`think3d.answers.read_answer`, the same reading as the trajectory's).
         correct: the prediction equals the answer (never for a failure).
         views: the renders' arguments, in order; invalid_calls: calls refused as invalid.
+        tools: the tool set offered (``think3d``: the paper's; ``spatial``; or a list);
+            tool_calls: successful calls per tool of the spatial tools (``locate`` → 2).
         usage: tokens over the episode; seconds: wall time per stage.
         reconstruction: how the scene was obtained (backend, cache hit, key).
         trajectory: the episode's folder, relative to the run folder.
@@ -72,6 +74,8 @@ class ResultRow:
     reconstruction: Mapping[str, Any] = field(default_factory=dict)
     trajectory: str | None = None
     error: str | None = None
+    tools: str = "think3d"
+    tool_calls: Mapping[str, int] = field(default_factory=dict)
 
     @property
     def key(self) -> tuple[str, int]:
@@ -109,6 +113,8 @@ class ResultRow:
             "seconds": dict(self.seconds),
             "reconstruction": dict(self.reconstruction),
             "trajectory": self.trajectory,
+            "tools": self.tools,
+            "tool_calls": dict(self.tool_calls),
         }
 
     @classmethod
@@ -140,6 +146,9 @@ class ResultRow:
             reconstruction=row.mapping("reconstruction"),
             trajectory=row.optional_text("trajectory"),
             error=row.optional_text("error"),
+            # Rows from before tool sets had render_view alone: the paper's set.
+            tools=row.text("tools", "think3d"),
+            tool_calls=row.counts("tool_calls"),
         )
 
 
@@ -197,6 +206,15 @@ class _Fields:
         found = self.mapping(name)
         if not all(isinstance(v, str) for v in found.values()):
             raise self._wrong(name, "an object of texts")
+        return found
+
+    def counts(self, name: str) -> dict[str, int]:
+        found = self.mapping(name)
+        if not all(
+            isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_RECORD_NUMBER
+            for v in found.values()
+        ):
+            raise self._wrong(name, "an object of counts")
         return found
 
     def numbers(self, name: str) -> dict[str, float]:

@@ -207,6 +207,7 @@ def _sample_fields(job: EvalJob, agent: Think3DAgent) -> dict[str, Any]:
         "options": sample.options,
         "policy": agent.policy.name,
         "model": agent.model.model_id,
+        "tools": agent.toolset.label,
     }
 
 
@@ -238,4 +239,11 @@ def _episode_row(job: EvalJob, agent: Think3DAgent, episode: Episode, trajectory
         seconds=dict(episode.seconds),
         reconstruction=dict(episode.reconstruction),
         trajectory=trajectory,
+        tool_calls=dict(
+            Counter(
+                s.tool
+                for s in episode.steps
+                if isinstance(s, ObservationStep) and s.data is not None and s.error is None
+            )
+        ),
     )
