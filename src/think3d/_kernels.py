@@ -84,11 +84,14 @@ def zbuffer_centers(
             pixels[j] = row * row_stride + col if keep else scratch
             depths[j] = z
         # An unconditional min-store: consecutive points often share a pixel, and a branch on
-        # "is it nearer" would be mispredicted about half the time.
+        # "is it nearer" would be mispredicted about half the time. Culled points are skipped
+        # (a branch that is predictable: a render keeps most points, a window culls most; all
+        # of them storing to the one scratch slot would chain every store on the last).
         for j in range(m):
-            key = (np.int64(depth_bits[j]) << 32) | np.int64(start + j)
             p = pixels[j]
-            keys[p] = min(key, keys[p])
+            if p != scratch:
+                key = (np.int64(depth_bits[j]) << 32) | np.int64(start + j)
+                keys[p] = min(key, keys[p])
 
 
 @numba.njit(cache=True, nogil=True)

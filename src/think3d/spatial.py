@@ -212,11 +212,11 @@ def _visible_points(
 ) -> np.ndarray:
     """Indices of the points a splat-1 render from ``camera`` shows in the pixel window
     ``rows`` x ``columns`` (the renderer's index buffer there, :func:`render.index_window`),
-    sorted and unique."""
+    sorted; distinct already, since each point is drawn at one pixel centre at most."""
     if rows[0] >= rows[1] or columns[0] >= columns[1]:
         return np.zeros(0, dtype=np.int64)  # a box too small to hold a pixel centre
     index = index_window(scene.points_by_axis, camera, rows, columns)
-    return np.unique(index[index >= 0])
+    return np.sort(index[index >= 0])
 
 
 def locate(
@@ -275,10 +275,10 @@ def locate(
                 f"image, fewer than {MIN_SUPPORT}; draw it around an object"
             )
         pixel = ((float(x0) + float(x1)) / 2, (float(y0) + float(y1)) / 2)
-        picked = scene.points[indices].astype(np.float64)
-        span = picked.max(axis=0) - picked.min(axis=0)
-        extent = (float(span[0]), float(span[1]), float(span[2]))
     points = scene.points[indices].astype(np.float64)
+    if box is not None:
+        span = points.max(axis=0) - points.min(axis=0)
+        extent = (float(span[0]), float(span[1]), float(span[2]))
     position = np.median(points, axis=0) if len(points) > 1 else points[0]
     offset = position - anchor.t
     distance = float(np.linalg.norm(offset))
