@@ -573,7 +573,7 @@ class ToolSet:
             # A map needs room for its labels and scale bar: at least 64 pixels.
             places = [Place.of_point(point) for point in points.points]
             drawn = top_down_map(scene, places, size=max(64, size))
-            text = f"Render {render_number}: top-down map. {drawn.sentence()}"
+            text = f"Render {render_number}: {drawn.sentence()}"
             if budget is not None and render_number == budget:
                 from think3d.agent.prompts import render_prompt
 
