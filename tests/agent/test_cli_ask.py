@@ -210,3 +210,29 @@ def test_ask_video_frames_are_called_frames_of_one_video(tmp_path: Path, shared_
     assert result.returncode == 0, result.stderr
     system = server.requests[0]["messages"][0]["content"]
     assert "3 frames of one video, in the order they were recorded" in system
+
+
+def test_ask_tools_spatial_reaches_the_model_and_the_trajectory(inputs, tmp_path: Path):
+    paths, scene = inputs
+    calls = [{"name": "camera_pose", "arguments": {"camera": 2}}]
+    script = [reply("", calls), reply("<answer>B</answer>")]
+    with ChatServer(script) as server:
+        result = think3d(
+            "ask", *paths, "--question", "Where?", "--option", "left", "--option", "right",
+            "--model", f"openai:scripted@{server.base_url}", "--scene", str(scene),
+            "--tools", "spatial", "--max-tool-calls", "3", "--out", str(tmp_path / "run"),
+            cwd=tmp_path,
+        )  # fmt: skip
+        wrong = think3d(
+            "ask", *paths, "--question", "Where?", "--model",
+            f"openai:scripted@{server.base_url}", "--tools", "render_view,zoom", cwd=tmp_path,
+        )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    names = [tool["function"]["name"] for tool in server.requests[0]["tools"]]
+    assert names == ["render_view", "camera_pose", "locate", "measure", "top_down_map"]
+    assert "at most 3 calls" in server.requests[0]["messages"][0]["content"]
+    saved = json.loads((tmp_path / "run" / "trajectory.json").read_text())
+    assert saved["steps"][1]["result"]["camera"] == 2
+    assert saved["model"]["settings"]["tools"] == "spatial"
+    assert wrong.returncode != 0 and "'render_view,zoom' is not a tool set" in wrong.stderr
+    assert "Traceback" not in wrong.stderr and len(server.requests) == 2

@@ -77,7 +77,9 @@ def test_a_spatial_environment_exposes_each_tool_with_the_evaluations_results(ro
     # The text budget (2) is used up by the two valid calls; the image budget is separate.
     assert env.measure(a="camera 1", b="table").startswith("Refused: the budget of 2 geometry")
     drawn = env.top_down_map()
-    assert drawn[0]["type"] == "image" and drawn[1]["text"].startswith("Render 1: Top-down map: camera 1 looks")
+    assert drawn[0]["type"] == "image" and drawn[1]["text"].startswith(
+        "Render 1: Top-down map: camera 1 looks"
+    )
     assert "You have used all 1 render" in drawn[1]["text"]
     assert env.top_down_map().startswith("Refused: the render budget of 1")
     assert [e["valid"] for e in env.log] == [True, False, True, False, True, False]
