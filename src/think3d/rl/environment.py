@@ -23,6 +23,7 @@ from think3d.agent.toolset import (
     THINK3D_TOOLS,
     PointBook,
     ToolBudget,
+    ToolOutput,
     ToolSet,
 )
 from think3d.errors import InvalidInputError
@@ -93,37 +94,19 @@ class ToolEnvironment:
             "arguments": {key: _bounded(value) for key, value in given.items()},
         }
         self.log.append(entry)
-        message = self._budget.refusal(name)
-        if message is None:
-            scene = self._loaded()
-            checked = self._tools.validate(name, given, scene.num_cameras)
-            if isinstance(checked, ToolError):
-                message = checked.message
-            else:
-                try:
-                    output = self._tools.execute(
-                        scene,
-                        checked,
-                        self._points,
-                        render_number=self._budget.renders + 1,
-                        size=self._render_size,
-                        budget=self._budget.max_renders,
-                    )
-                except InvalidInputError as exc:
-                    message = f"Error: {exc}"
-        if message is not None:
-            entry.update(valid=False, error=message)
-            return message
+        output = self._run(name, given)
+        if isinstance(output, str):  # refused, invalid, or the geometry has no answer
+            entry.update(valid=False, error=output)
+            return output
         self._budget.spend(name)
         entry["valid"] = True
-        if output.image is None:
-            entry["result"] = output.data
-            return output.text
-        entry["render"] = self._budget.renders
         if output.data is not None:
             entry["result"] = output.data
-        if isinstance(checked, RenderArgs):
-            entry["view"] = checked.to_json()
+        if output.image is None:
+            return output.text
+        entry["render"] = self._budget.renders
+        if isinstance(output.args, RenderArgs):
+            entry["view"] = output.args.to_json()
         # The JPEG evaluation sends (agent.loop), decoded: the policy learns on the pixels it
         # is evaluated on.
         image = decode_image(encode_image(output.image, "jpeg"))
@@ -131,6 +114,27 @@ class ToolEnvironment:
             {"type": "image", "image": Image.fromarray(image)},
             {"type": "text", "text": output.text},
         ]
+
+    def _run(self, name: str, given: dict[str, Any]) -> ToolOutput | str:
+        """The call's output, or the observation that refuses or corrects it."""
+        refused = self._budget.refusal(name)
+        if refused is not None:
+            return refused
+        scene = self._loaded()
+        checked = self._tools.validate(name, given, scene.num_cameras)
+        if isinstance(checked, ToolError):
+            return checked.message
+        try:
+            return self._tools.execute(
+                scene,
+                checked,
+                self._points,
+                render_number=self._budget.renders + 1,
+                size=self._render_size,
+                budget=self._budget.max_renders,
+            )
+        except InvalidInputError as exc:
+            return f"Error: {exc}"
 
     def _loaded(self) -> Scene:
         if self._scene_path is None:
