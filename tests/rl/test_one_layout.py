@@ -1,6 +1,7 @@
 """One observation layout for training and evaluation.
 
-A whole three-render episode runs twice with the same scripted replies: through the real
+A whole episode runs twice with the same scripted replies (the paper's three renders; and the
+spatial tool set's renders, a camera_pose and a map): through the real
 ``train()`` (TRL's rollout loop, the RL environment, TRL's Qwen3-VL chat template, a tiny random
 Qwen3-VL whose decoding is forced) and through the agent loop against a real HTTP server. What
 the model sees must be the same, message by message:
@@ -41,25 +42,39 @@ pytestmark = [
     pytest.mark.filterwarnings("ignore:.*experimental.*"),
 ]
 
-CALLS = [
-    {"camera": 1, "mode": "global", "azimuth": 30, "elevation": 20},
-    {"camera": 2, "mode": "ego", "azimuth": -45, "elevation": 0},
-    {"camera": 1, "mode": "global", "azimuth": 0, "elevation": 90},
-]
+CASES = {
+    "think3d": [
+        ("render_view", {"camera": 1, "mode": "global", "azimuth": 30, "elevation": 20}),
+        ("render_view", {"camera": 2, "mode": "ego", "azimuth": -45, "elevation": 0}),
+        ("render_view", {"camera": 1, "mode": "global", "azimuth": 0, "elevation": 90}),
+    ],
+    # A text tool (no image: no user message in native) between the images; the map is the
+    # K-th image, so its caption tells the model to answer.
+    "spatial": [
+        ("render_view", {"camera": 1, "mode": "global", "azimuth": 30, "elevation": 20}),
+        ("camera_pose", {"camera": 2, "relative_to": 1}),
+        ("render_view", {"camera": 2, "mode": "ego", "azimuth": -45, "elevation": 0}),
+        ("top_down_map", {}),
+    ],
+}
 ANSWER = "Seen from above, it is on the right. <answer>B</answer>"
-SCRIPT = [
-    '<tool_call>\n{"name": "render_view", "arguments": ' + json.dumps(c) + "}\n</tool_call>"
-    for c in CALLS
-] + [ANSWER]
 PAD = re.compile(r"(<\|image_pad\|>)+")
 
 
-class Forced:
-    """Every row writes SCRIPT[turn], the turn read from the prompt (tool responses so far)."""
+def script(calls) -> list[str]:
+    return [
+        f'<tool_call>\n{{"name": "{name}", "arguments": {json.dumps(arguments)}}}\n</tool_call>'
+        for name, arguments in calls
+    ] + [ANSWER]
 
-    def __init__(self, tokenizer) -> None:
+
+class Forced:
+    """Every row writes its script's turn, the turn read from the prompt (tool responses so
+    far)."""
+
+    def __init__(self, tokenizer, texts: list[str]) -> None:
         self.tokenizer = tokenizer
-        self.scripts = [tokenizer.encode(t, add_special_tokens=False) for t in SCRIPT]
+        self.scripts = [tokenizer.encode(t, add_special_tokens=False) for t in texts]
         self.eos = tokenizer.convert_tokens_to_ids("<|im_end|>")
 
     def processor(self):
@@ -94,11 +109,15 @@ class Recording(trl.GRPOTrainer):
         return output
 
 
-@pytest.fixture(scope="module")
-def rollout(tmp_path_factory):
-    """One real GRPO step whose two rollouts both follow SCRIPT; the tokenizer; the data."""
+@pytest.fixture(scope="module", params=list(CASES))
+def rollout(request, tmp_path_factory):
+    """One real GRPO step whose two rollouts both follow the case's script; the tokenizer,
+    the data, the config and the calls."""
+    calls = CASES[request.param]
     folder = tmp_path_factory.mktemp("layout")
-    policy, tokenizer, model_dir = scripted_tiny_qwen(folder, Forced)
+    policy, tokenizer, model_dir = scripted_tiny_qwen(
+        folder, lambda tokenizer: Forced(tokenizer, script(calls))
+    )
     scene_rows(folder, count=1)
     config = RLConfig(
         model=str(model_dir),
@@ -112,27 +131,31 @@ def rollout(tmp_path_factory):
         max_completion_length=6000,
         render_size=64,
         view_preset="paper",
+        tool_set=request.param,
         extra={"use_cpu": True},
     )
     Recording.batches, Recording.conversations, Recording.schemas = [], [], []
     train(config, trainer_class=Recording, model=policy)
-    return tokenizer, read_rows(config.data)[0], config
+    return tokenizer, read_rows(config.data)[0], config, calls
 
 
-def _evaluate(row, config, protocol: str):
+def _evaluate(row, config, calls, protocol: str):
     """The same episode through the agent loop: the server's requests and the episode."""
     if protocol == "native":
-        script = [reply("", [{"arguments": c}]) for c in CALLS] + [reply(ANSWER)]
+        replies = [reply("", [{"name": name, "arguments": a}]) for name, a in calls]
+        replies.append(reply(ANSWER))
     else:
-        script = [reply(text) for text in SCRIPT]
+        replies = [reply(text) for text in script(calls)]
     task = Task.from_images(list(row["images"]), row["question"], row["options"], id=row["id"])
-    with ChatServer(script) as server:
+    with ChatServer(replies) as server:
         agent = Think3DAgent(
             make_model(server),
             protocol=protocol,
             max_renders=config.max_renders,
             render_size=config.render_size,
             tool=config.tool(),
+            tools=config.toolset().names,
+            max_tool_calls=config.max_tool_calls,
         )
         episode = agent.run(task, SceneSource.fixed(load_scene(row["scene"])))
     return server.requests, episode
@@ -156,8 +179,8 @@ def _turns(text: str) -> list[str]:
 
 
 def test_text_protocol_is_token_identical_to_the_rl_rollout(rollout):
-    tokenizer, row, config = rollout
-    requests, episode = _evaluate(row, config, "text")
+    tokenizer, row, config, calls = rollout
+    requests, episode = _evaluate(row, config, calls, "text")
     assert len(episode.renders) == 3 and episode.answer.choice == "B"
     batch = Recording.batches[0]
     ids = torch.cat([batch["prompt_ids"][0], batch["completion_ids"][0]])
@@ -171,16 +194,17 @@ def test_text_protocol_is_token_identical_to_the_rl_rollout(rollout):
         + "<|im_end|>"
     )
     rl_turns, eval_turns = _turns(trained), _turns(evaluated)
-    assert len(rl_turns) == len(eval_turns) == 9  # system, task, 3 × (call, result), answer
+    # system, task, (call, result) per call, answer
+    assert len(rl_turns) == len(eval_turns) == 2 + 2 * len(calls) + 1
     for number, (rl_turn, eval_turn) in enumerate(zip(rl_turns, eval_turns, strict=True)):
         assert rl_turn == eval_turn, f"turn {number} differs"
     # The K-th caption tells the model to answer, in both.
-    assert "You have used all 3 renders" in rl_turns[7]
+    assert "You have used all 3 renders" in rl_turns[-2]
 
 
 def test_native_protocol_is_the_rl_conversation_with_images_moved_out_of_tool_messages(rollout):
-    _, row, config = rollout
-    requests, episode = _evaluate(row, config, "native")
+    _, row, config, calls = rollout
+    requests, episode = _evaluate(row, config, calls, "native")
     assert len(episode.renders) == 3 and episode.answer.choice == "B"
     prompts, completions = Recording.conversations[0]
     conversation = [*prompts[0], *completions[0]]
@@ -194,7 +218,9 @@ def test_native_protocol_is_the_rl_conversation_with_images_moved_out_of_tool_me
         ]
         if message["role"] == "tool":
             expected.append(("tool", [k for k in kinds if k[0] == "text"]))
-            expected.append(("user", [k for k in kinds if k[0] == "image"]))
+            images = [k for k in kinds if k[0] == "image"]
+            if images:  # a text tool's result has none, so no user message follows it
+                expected.append(("user", images))
         elif message["role"] == "assistant":
             expected.append(("assistant", []))  # a reply that is only a tool call
         else:
@@ -213,15 +239,18 @@ def test_native_protocol_is_the_rl_conversation_with_images_moved_out_of_tool_me
     for number, (ours, theirs) in enumerate(zip(sent, expected, strict=True)):
         assert ours == theirs, f"message {number} differs"
     # The tool calls and the schema: evaluation's request carries what TRL rendered from.
-    calls = [m for m in conversation if m["role"] == "assistant" and m.get("tool_calls")]
-    assert [c["tool_calls"][0]["function"]["arguments"] for c in calls] == CALLS
+    made = [m for m in conversation if m["role"] == "assistant" and m.get("tool_calls")]
+    assert [
+        (c["tool_calls"][0]["function"]["name"], c["tool_calls"][0]["function"]["arguments"])
+        for c in made
+    ] == calls
     schema = next(iter(Recording.schemas[0].values()))
     assert schema == requests[-1]["tools"]
     # And the pixels: the renders RL showed are the JPEGs evaluation sent.
     rl_images = [
         np.asarray(p["image"])
         for m in conversation
-        if m["role"] == "tool"
+        if m["role"] == "tool" and isinstance(m["content"], list)  # a text tool's is text
         for p in m["content"]
         if p.get("type") == "image"
     ]
