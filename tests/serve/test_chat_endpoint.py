@@ -24,20 +24,6 @@ from ..strategies import JSON_VALUES, fuzz
 from .conftest import running
 
 
-class RoomBackend:
-    """A real reconstructor that returns the demo room for any four images (offline)."""
-
-    name = "room"
-    weights_id = "room-v1"
-
-    def __init__(self, room) -> None:
-        self.room = room
-
-    def reconstruct(self, images, settings, progress=None):
-        assert len(images) == self.room.num_cameras
-        return self.room
-
-
 def data_url(image: np.ndarray) -> str:
     return "data:image/png;base64," + base64.b64encode(encode_image(image, "png")).decode()
 
@@ -55,22 +41,6 @@ def responder(body):
     return reply("<answer>B</answer>")
 
 
-@pytest.fixture
-def serve(room, tmp_path, monkeypatch):
-    monkeypatch.setenv("THINK3D_CACHE_DIR", str(tmp_path / "cache"))
-
-    def start(backend_server, concurrency=16):
-        agent = Think3DAgent(
-            make_model(backend_server, attempts=2), reconstructor=RoomBackend(room)
-        )
-        settings = ServeSettings(
-            name="think3d/scripted", out=tmp_path / "runs", concurrency=concurrency
-        )
-        return running(build_app(agent, settings))
-
-    return start
-
-
 def client_for(url: str) -> openai.OpenAI:
     return openai.OpenAI(api_key="unused", base_url=f"{url}/v1", max_retries=0, timeout=60)
 
@@ -83,7 +53,8 @@ def test_a_whole_episode_with_a_render(serve, room_images, tmp_path: Path):
             model="think3d/scripted", messages=request_messages(room_images)
         )
         completion = raw.parse()
-    assert completion.choices[0].message.content == "<answer>B</answer>"
+    # No instruction asks for a form: the body of the final <answer> tag (--reply answer).
+    assert completion.choices[0].message.content == "B"
     assert completion.usage.prompt_tokens == 200 and completion.usage.completion_tokens == 40
     trajectory = raw.headers["x-think3d-trajectory"]
     extra = completion.model_extra["think3d"]
@@ -147,7 +118,7 @@ def test_sixteen_concurrent_requests(serve, room_images):
         with ThreadPoolExecutor(16) as pool:
             responses = list(pool.map(ask, range(16)))
     contents = [r.parse().choices[0].message.content for r in responses]
-    assert contents == ["<answer>B</answer>"] * 16
+    assert contents == ["B"] * 16  # the answer alone (--reply answer)
     assert len({r.headers["x-think3d-trajectory"] for r in responses}) == 16
     assert len(backend.requests) == 32  # two turns each
 
@@ -163,7 +134,8 @@ def test_the_request_shape_lmms_eval_sends(serve, room_images):
         completion = client_for(url).chat.completions.create(
             model="think3d/scripted", messages=messages, max_tokens=1024, temperature=0
         )
-    assert completion.choices[0].message.content == "<answer>B</answer>"
+    # The instruction asks for the letter: the letter alone, as lmms-eval's extractors read it.
+    assert completion.choices[0].message.content == "B"
     question = backend.requests[0]["messages"][1]["content"][0]["text"]
     assert "Answer with the option's letter. (A) left (B) right" in question
     assert "helpful assistant" not in json.dumps(backend.requests[0])
@@ -357,6 +329,6 @@ def test_a_client_that_disconnects_mid_body_is_no_traceback_and_others_go_on(
             model="think3d/scripted", messages=request_messages(room_images)
         )
         time.sleep(0.5)  # the server has seen the disconnect by now
-    assert completion.choices[0].message.content == "<answer>B</answer>"
+    assert completion.choices[0].message.content == "B"
     logged = caplog.text + capfd.readouterr().err  # uvicorn's own loggers write to stderr
     assert "Traceback" not in logged and "ClientDisconnect" not in logged

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
@@ -111,6 +111,13 @@ def serve(
         ),
     ] = False,
     timeout: TimeoutOption = 120.0,
+    reply: Annotated[
+        Literal["answer", "full"],
+        typer.Option(
+            help="answer: the reply's content is the episode's answer alone, in the form the "
+            "request's instruction asks for (what harnesses score); full: the whole final text."
+        ),
+    ] = "answer",
 ) -> None:
     """Serve Think3D(model) as an OpenAI-compatible chat model (lmms-eval, VLMEvalKit, ...)."""
     from think3d.agent.build import build_agent
@@ -139,6 +146,7 @@ def serve(
         concurrency=concurrency,
         fetch_urls=fetch_urls,
         fetch_urls_allow_private=fetch_urls_allow_private,
+        reply=reply,
     )
     import uvicorn
 

@@ -2,14 +2,17 @@
 
 ``POST /v1/chat/completions`` turns a request's images and text into a Think3D task, runs the
 episode (the same :class:`~think3d.agent.Think3DAgent`, renderer and reconstruction cache as
-``think3d eval``) against the backend model, and answers with a normal chat completion whose
-content is the backend's final text, usage summed over the episode, and the trajectory id in
-the ``x-think3d-trajectory`` header and the ``think3d`` field. ``GET /v1/models`` lists the one
-model. Questions stay as the harness wrote them (options included); nothing benchmark-specific
-happens here. Errors use the OpenAI error shape: 400 for a bad request, 413 for a body over
-:data:`~think3d.limits.MAX_REQUEST_BYTES`, 422 when the images cannot be reconstructed or
-rendered, 502 when the backend model failed after its retries, 500 for anything else; an error
-after the episode started names its saved trajectory (``think3d.trajectory``).
+``think3d eval``) against the backend model, and answers with a normal chat completion. Its
+content is the episode's answer in the form the request asks for (``--reply answer``, see
+:mod:`think3d.serve.reply`) or the backend's whole final text (``--reply full``); usage is
+summed over the episode; the trajectory id is in the ``x-think3d-trajectory`` header and the
+``think3d`` field, which also holds the final text and the answer read from it. ``GET
+/v1/models`` lists the one model. Questions stay as the harness wrote them (options
+included); nothing benchmark-specific happens here. Errors use the OpenAI error shape: 400
+for a bad request, 413 for a body over :data:`~think3d.limits.MAX_REQUEST_BYTES`, 422 when
+the images cannot be reconstructed or rendered, 502 when the backend model failed after its
+retries, 500 for anything else; an error after the episode started names its saved
+trajectory (``think3d.trajectory``).
 
 Bounds per request: the body (read in chunks, refused once over the limit), the images
 (:data:`~think3d.limits.MAX_REQUEST_IMAGES`), their decoded pixels together
@@ -49,6 +52,7 @@ from think3d.limits import (
     URL_FETCH_SECONDS,
 )
 from think3d.models.spec import parse_model_spec
+from think3d.serve.reply import REPLY_MODES, ReplyMode, served_content
 
 try:
     from starlette.applications import Starlette
@@ -74,6 +78,8 @@ class ServeSettings:
     fetch_urls: allow http(s) image URLs (off: only data URLs).
     fetch_urls_allow_private: let fetched URLs name loopback, link-local and private addresses
         (off: such URLs are refused; they reach other services of this machine or network).
+    reply: ``answer`` (the episode's answer alone, as the request's instruction asks) or
+        ``full`` (the whole final text).
     """
 
     name: str
@@ -81,6 +87,11 @@ class ServeSettings:
     concurrency: int = 16
     fetch_urls: bool = False
     fetch_urls_allow_private: bool = False
+    reply: ReplyMode = "answer"
+
+    def __post_init__(self) -> None:
+        if self.reply not in REPLY_MODES:
+            raise InvalidInputError(f"reply: {self.reply!r}; use one of {', '.join(REPLY_MODES)}")
 
 
 def _error(
@@ -325,7 +336,10 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
                 "choices": [
                     {
                         "index": 0,
-                        "message": {"role": "assistant", "content": episode.final_text},
+                        "message": {
+                            "role": "assistant",
+                            "content": served_content(episode, settings.reply),
+                        },
                         "finish_reason": "stop",
                     }
                 ],
@@ -335,6 +349,8 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
                     "status": episode.status,
                     "renders": len(episode.renders),
                     "seconds": round(time.perf_counter() - started, 3),
+                    "answer": episode.answer.choice if episode.answer else None,
+                    "final_text": episode.final_text,
                 },
             },
             headers=headers,
