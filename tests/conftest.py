@@ -7,6 +7,12 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
+import tempfile  # noqa: E402
+
+# No test writes into the user's reconstruction cache: the session's default cache is a temp
+# folder (tests that need their own set THINK3D_CACHE_DIR themselves; subprocesses inherit).
+os.environ.setdefault("THINK3D_CACHE_DIR", tempfile.mkdtemp(prefix="think3d-test-cache-"))
+
 import shutil  # noqa: E402
 from pathlib import Path  # noqa: E402
 

@@ -307,3 +307,84 @@ def test_spatial_tools_give_the_agents_json_as_structured_content(folder: Path):
     assert results["camera_pose"][1].is_error
     assert "camera 9 does not exist" in results["camera_pose"][1].content[0].text
     assert again.structured_content["point"] == "P2"
+
+
+def test_the_agent_tools_advertise_the_agents_schemas_and_speak_its_errors(folder: Path):
+    from think3d.agent.tool import RENDER_VIEW
+    from think3d.agent.toolset import TOOL_SETS, ToolSet
+
+    server = build_mcp_server(SceneStore(roots=[folder]))
+
+    async def session():
+        async with Client(server) as client:
+            tools = {t.name: t for t in (await client.list_tools()).tools}
+            scene_id = await client.call_tool("open_scene", {"path": "room.npz"})
+            scene_id = scene_id.structured_content["scene_id"]
+            calls = {
+                "camera": {"scene_id": scene_id, **POSE, "camera": 9},
+                "mode": {"scene_id": scene_id, **POSE, "mode": "orbit"},
+                "missing": {"scene_id": scene_id, "camera": 1},
+                "scene": {"scene_id": 7, **POSE},
+            }
+            errors = {k: await client.call_tool("render_view", v) for k, v in calls.items()}
+            frames = await client.call_tool("reconstruct", {"images": ["v0.png"], "frames": "x"})
+            return tools, errors, frames
+
+    tools, errors, frames = asyncio.run(session())
+    # One definition: the agent's argument schema, for any scene, plus the scene id.
+    schema = dict(tools["render_view"].input_schema)
+    assert schema.pop("required") == ["scene_id", "camera", "mode", "azimuth", "elevation"]
+    properties = dict(schema.pop("properties"))
+    assert properties.pop("scene_id")["type"] == "string"
+    agent = RENDER_VIEW.parameters(None)
+    assert properties == agent["properties"] and schema == {
+        k: v for k, v in agent.items() if k not in ("properties", "required")
+    }
+    assert (
+        properties["mode"]["enum"] == ["global", "ego"] and schema["additionalProperties"] is False
+    )
+    spatial = ToolSet(TOOL_SETS["spatial"])
+    for name in ("camera_pose", "locate", "measure", "top_down_map"):
+        advertised = tools[name].input_schema
+        assert {k: v for k, v in advertised["properties"].items() if k != "scene_id"} == (
+            spatial.parameters(name, None)["properties"]
+        )
+    # The agent's one-line texts: no "Error executing tool" prefix, no pydantic dump.
+    assert errors["camera"].content[0].text == (
+        "Error: camera 9 does not exist; cameras are numbered 1 to 4 (one per input image)."
+    )
+    assert errors["mode"].content[0].text.startswith("Error: mode must be 'global' or 'ego'")
+    assert errors["missing"].content[0].text.startswith("Error: missing argument(s) mode")
+    assert errors["scene"].content[0].text.startswith("Error: scene_id must be the text")
+    text = frames.content[0].text
+    assert frames.is_error and text == (
+        "Error: invalid argument(s) frames; see the tool's input schema."
+    )
+    for result in (*errors.values(), frames):
+        assert "Error executing tool" not in result.content[0].text
+        assert "pydantic" not in result.content[0].text
+
+
+def test_a_second_mcp_process_renders_a_scene_the_first_opened(folder: Path, tmp_path: Path):
+    env = {**os.environ, "THINK3D_CACHE_DIR": str(tmp_path / "cache")}
+    parameters = StdioServerParameters(
+        command=sys.executable, args=["-m", "think3d", "mcp", "--root", str(folder)], env=env
+    )
+
+    async def first():
+        async with Client(parameters) as client:  # one process: open, then it exits
+            opened = await client.call_tool("open_scene", {"path": "room.npz"})
+            return opened.structured_content["scene_id"]
+
+    async def second(scene_id):
+        async with Client(parameters) as client:  # a fresh process, nothing in memory
+            listed = await client.call_tool("list_scenes", {})
+            view = await client.call_tool("render_view", {"scene_id": scene_id, **POSE})
+            info = await client.call_tool("scene_info", {"scene_id": scene_id})
+            return listed, view, info
+
+    scene_id = asyncio.run(first())
+    listed, view, info = asyncio.run(second(scene_id))
+    assert {"scene_id": scene_id, "cached": True} in listed.structured_content["result"]
+    assert not view.is_error and view.content[0].mime_type == "image/png"
+    assert info.structured_content["cameras"] == 4

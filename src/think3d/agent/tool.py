@@ -37,6 +37,7 @@ __all__ = [
     "ToolError",
     "ToolSpec",
     "ViewPreset",
+    "camera_property",
     "caption",
     "check_camera",
     "coerce_number",
@@ -215,8 +216,9 @@ class ToolSpec:
             "cloud). " + " ".join(self.sentences())
         )
 
-    def parameters(self, num_cameras: int) -> dict[str, Any]:
-        """The JSON Schema of the arguments for a scene with ``num_cameras`` cameras."""
+    def parameters(self, num_cameras: int | None) -> dict[str, Any]:
+        """The JSON Schema of the arguments for a scene with ``num_cameras`` cameras
+        (``None``: any scene, as MCP serves many: the camera's upper bound is left out)."""
         schema = self._full_parameters(num_cameras)
         if not self.camera_choice:
             del schema["properties"]["camera"]
@@ -228,18 +230,12 @@ class ToolSpec:
         names = ("camera", "mode", "azimuth", "elevation")
         return names if self.camera_choice else names[1:]
 
-    def _full_parameters(self, num_cameras: int) -> dict[str, Any]:
+    def _full_parameters(self, num_cameras: int | None) -> dict[str, Any]:
         ego = "ego" in self.modes
         return {
             "type": "object",
             "properties": {
-                "camera": {
-                    "type": "integer",
-                    "minimum": 1,
-                    "maximum": num_cameras,
-                    "description": f"Anchor camera: the number of an input image, 1 to "
-                    f"{num_cameras}.",
-                },
+                "camera": camera_property(num_cameras, "Anchor camera"),
                 "mode": {
                     "type": "string",
                     "enum": list(self.modes),
@@ -434,6 +430,22 @@ def read_arguments(raw: object, allowed: str) -> dict[str, Any] | ToolError:
     if not isinstance(arguments, dict):
         return ToolError(f"Error: the arguments must be a JSON object; {allowed}.")
     return arguments
+
+
+def camera_property(num_cameras: int | None, text: str) -> dict[str, Any]:
+    """The JSON Schema of a camera-number argument (``None``: no upper bound known)."""
+    if num_cameras is None:
+        return {
+            "type": "integer",
+            "minimum": 1,
+            "description": f"{text}: the number of an input image, from 1.",
+        }
+    return {
+        "type": "integer",
+        "minimum": 1,
+        "maximum": num_cameras,
+        "description": f"{text}: the number of an input image, 1 to {num_cameras}.",
+    }
 
 
 def check_camera(value: object, num_cameras: int, name: str = "camera") -> int | ToolError:

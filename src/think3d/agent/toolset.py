@@ -29,6 +29,7 @@ from think3d.agent.tool import (
     RenderArgs,
     ToolError,
     ToolSpec,
+    camera_property,
     check_camera,
     coerce_number,
     read_arguments,
@@ -203,15 +204,6 @@ class ToolBudget:
 # ---- the spatial tools' schemas and prompt lines ---------------------------------------------
 
 
-def _camera_property(num_cameras: int, text: str) -> dict[str, Any]:
-    return {
-        "type": "integer",
-        "minimum": 1,
-        "maximum": num_cameras,
-        "description": f"{text}: the number of an input image, 1 to {num_cameras}.",
-    }
-
-
 def _coordinate(text: str) -> dict[str, Any]:
     return {"type": "number", "minimum": 0, "maximum": GROUNDING_SCALE, "description": text}
 
@@ -263,18 +255,18 @@ _PROMPT_LINES: dict[str, str] = {
 }
 
 
-def _parameters(name: str, num_cameras: int) -> dict[str, Any]:
+def _parameters(name: str, num_cameras: int | None) -> dict[str, Any]:
     if name == "camera_pose":
         properties: dict[str, Any] = {
-            "camera": _camera_property(num_cameras, "The camera to describe"),
-            "relative_to": _camera_property(
+            "camera": camera_property(num_cameras, "The camera to describe"),
+            "relative_to": camera_property(
                 num_cameras, "The camera whose frame it is described in (default 1)"
             ),
         }
         required = ["camera"]
     elif name == "locate":
         properties = {
-            "camera": _camera_property(num_cameras, "The input image pointed into"),
+            "camera": camera_property(num_cameras, "The input image pointed into"),
             "x": _coordinate(f"Pixel column, 0 (left edge) to {GROUNDING_SCALE} (right edge)."),
             "y": _coordinate(f"Pixel row, 0 (top edge) to {GROUNDING_SCALE} (bottom edge)."),
             "box": {
@@ -507,6 +499,12 @@ class ToolSet:
             else _openai_schema(name, num_cameras)
             for name in self.names
         ]
+
+    def parameters(self, name: ToolName, num_cameras: int | None) -> dict[str, Any]:
+        """A tool's argument schema (``num_cameras`` ``None``: any scene, as MCP serves)."""
+        if name == "render_view":
+            return self.render.parameters(num_cameras)
+        return _parameters(name, num_cameras)
 
     def description(self, name: ToolName) -> str:
         return self.render.description if name == "render_view" else _DESCRIPTIONS[name]

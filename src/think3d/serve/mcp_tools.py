@@ -33,14 +33,8 @@ import anyio
 from mcp_types import CallToolResult, ImageContent, TextContent
 
 from think3d._io import inside
-from think3d.agent.tool import (
-    RENDER_SIZE,
-    RENDER_VIEW,
-    ToolError,
-    render_tool_view,
-    validate_arguments,
-)
-from think3d.agent.toolset import TOOL_SETS, PointBook, ToolSet
+from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, RenderArgs, ToolError
+from think3d.agent.toolset import IMAGE_TOOLS, TOOL_SETS, PointBook, ToolName, ToolSet
 from think3d.errors import (
     InvalidInputError,
     MissingDependencyError,
@@ -48,13 +42,16 @@ from think3d.errors import (
     Think3DError,
 )
 from think3d.images import decode_image, encode_image, sample_video_frames
-from think3d.limits import MAX_REQUEST_IMAGES, MAX_REQUEST_PIXELS
+from think3d.limits import MAX_REQUEST_IMAGES, MAX_REQUEST_PIXELS, echo
 from think3d.recon.base import STAGES, BackendOptions, BackendPool, default_backend
+from think3d.recon.cache import SceneCache
 from think3d.scene import Scene, load_scene
 
 try:
-    from mcp.server.mcpserver import Context, Image, MCPServer
+    from mcp.server.mcpserver import Context, MCPServer
     from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
+    from mcp.server.mcpserver.exceptions import UnexpectedToolError
+    from pydantic import ValidationError
 except ImportError as exc:  # the CLI imports this module only for `think3d mcp`
     raise MissingDependencyError(
         "think3d mcp needs the MCP SDK: pip install 'think3d[serve]'"
@@ -84,6 +81,7 @@ class SceneStore:
     threads: int | None = None
     workers: int = 4
     backends: BackendPool = field(default_factory=BackendPool)
+    cache: SceneCache = field(default_factory=SceneCache)
     scenes: dict[str, Scene] = field(default_factory=dict)
     renders: dict[str, int] = field(default_factory=dict)
     points: dict[str, PointBook] = field(default_factory=dict)
@@ -141,14 +139,33 @@ class SceneStore:
         return scene_id
 
     def get(self, scene_id: str) -> Scene:
+        """The scene of ``scene_id``: made or opened by this server, else found in the
+        reconstruction cache (where every reconstruction and every opened scene is stored, so
+        that another ``think3d mcp`` process, e.g. a one-shot stdio client's, can use it).
+        Blocking (it may read the cache): call it in a worker (:meth:`run`)."""
         scene = self.scenes.get(scene_id)
+        if scene is None and isinstance(scene_id, str):
+            try:
+                scene = self.cache.get(scene_id)
+            except InvalidInputError:  # not a digest: no cache entry can have that name
+                scene = None
+            if scene is not None:
+                self.add(scene_id, scene)
         if scene is None:
-            known = ", ".join(sorted(self.scenes)) or "none yet"
+            known = ", ".join(sorted(self.scenes)[:8]) or "none in this process"
             raise InvalidInputError(
-                f"unknown scene id {scene_id!r}; call reconstruct or open_scene first "
-                f"(known: {known})"
+                f"unknown scene id {echo(scene_id)}: not reconstructed or opened here, and not "
+                f"in the reconstruction cache; call reconstruct or open_scene first (known: "
+                f"{known})"
             )
         return scene
+
+    def cached_ids(self) -> list[str]:
+        """The scene ids the reconstruction cache holds (newest first)."""
+        files = sorted(
+            self.cache.root.glob("scenes/*/*.npz"), key=lambda f: f.stat().st_mtime, reverse=True
+        )
+        return [f.stem for f in files]
 
     def point_book(self, scene_id: str) -> PointBook:
         """The named points of a scene (P1, P2, ...), for the server's life."""
@@ -174,9 +191,59 @@ def summary(scene_id: str, scene: Scene) -> dict[str, Any]:
     }
 
 
+class _Think3DServer(MCPServer):
+    """The SDK's server with two of think3d's rules: the agent tools advertise the agent's own
+    argument schemas (one definition: :class:`~think3d.agent.toolset.ToolSet`), and a failed
+    call reads as the agent's one-line text (no "Error executing tool ..." prefix, no pydantic
+    dump with its URL)."""
+
+    async def list_tools(self) -> list[Any]:
+        tools = await super().list_tools()
+        for tool in tools:
+            if tool.name in SPATIAL_TOOLS.names:
+                tool.input_schema = agent_tool_schema(tool.name)
+        return tools
+
+    async def call_tool(self, name: str, arguments: dict[str, Any], context: Any = None) -> Any:
+        try:
+            return await super().call_tool(name, arguments, context)
+        except UnexpectedToolError:
+            raise  # a crash: the SDK logs it and answers without its text
+        except MCPToolError as exc:
+            return _error_result(_one_line(exc))
+
+
+def agent_tool_schema(name: ToolName) -> dict[str, Any]:
+    """An agent tool's MCP input schema: the agent's argument schema for any scene (the
+    camera bound is the scene's: see scene_info) with the ``scene_id`` first."""
+    schema = SPATIAL_TOOLS.parameters(name, None)
+    return {
+        **schema,
+        "properties": {
+            "scene_id": {"type": "string", "description": "From reconstruct or open_scene."},
+            **schema["properties"],
+        },
+        "required": ["scene_id", *schema["required"]],
+    }
+
+
+def _one_line(exc: MCPToolError) -> str:
+    """What a client reads of a failed call: our own message, or the arguments the SDK's
+    validation refused, by name (never the values or pydantic's help URL)."""
+    cause = exc.__cause__
+    if isinstance(cause, ValidationError):
+        fields = sorted({".".join(str(p) for p in e["loc"]) for e in cause.errors()})
+        return f"Error: invalid argument(s) {', '.join(fields)}; see the tool's input schema."
+    return str(cause) if cause is not None and str(cause) else str(exc)
+
+
+def _error_result(message: str) -> CallToolResult:
+    return CallToolResult(content=[TextContent(type="text", text=message)], is_error=True)
+
+
 def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPServer:
     """The MCP server over ``store``."""
-    server = MCPServer(
+    server = _Think3DServer(
         name="think3d",
         log_level="WARNING",  # the SDK configures logging; INFO would log every request
         instructions=(
@@ -236,7 +303,12 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
             file = store.path(path)
             scene = load_scene(file)
             # The file's content address: reopening the same file (or a copy) gives the same id.
-            return hashlib.sha256(file.read_bytes()).hexdigest(), scene
+            scene_id = hashlib.sha256(file.read_bytes()).hexdigest()
+            # Kept in the reconstruction cache under that id, so that another think3d mcp
+            # process (a one-shot stdio client starts one per call) finds it.
+            if store.cache.get(scene_id) is None:
+                store.cache.put(scene_id, scene)
+            return scene_id, scene
 
         try:
             scene_id, scene = await store.run(work)
@@ -244,41 +316,14 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
             raise fail(exc) from None
         return summary(store.add(scene_id, scene), scene)
 
-    @server.tool(
-        description=RENDER_VIEW.description + " scene_id: from reconstruct or open_scene.",
-        structured_output=False,
-    )
-    async def render_view(
-        scene_id: str, camera: int, mode: str, azimuth: float, elevation: float
-    ) -> list[Any]:
+    async def agent_tool(scene_id: Any, name: ToolName, arguments: dict[str, Any]) -> Any:
+        """One call of an agent tool: the agent's validation and execution. The caption or
+        sentence as text (after the image of render_view and top_down_map), a spatial tool's
+        JSON object as the structured content."""
+        if not isinstance(scene_id, str):
+            raise MCPToolError("Error: scene_id must be the text reconstruct or open_scene gave")
         try:
-            scene = store.get(scene_id)
-        except Think3DError as exc:
-            raise fail(exc) from None
-        arguments = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
-        checked = validate_arguments(arguments, scene.num_cameras, spec=RENDER_VIEW)
-        if isinstance(checked, ToolError):
-            raise MCPToolError(checked.message)
-        number = store.next_render(scene_id)  # captions count a scene's renders across calls
-
-        # PNG, not JPEG as for the agent: an MCP client may show or keep the image, and the
-        # render's exact pixels (think3d render gives the same) are worth the bytes here.
-        def draw() -> tuple[bytes, str]:
-            result, caption = render_tool_view(RENDER_VIEW, scene, checked, number, render_size)
-            return encode_image(result.image, "png"), caption
-
-        data, caption = await store.run(draw)
-        pose = (
-            f"camera={checked.camera} mode={checked.mode} azimuth={checked.azimuth:g} "
-            f"elevation={checked.elevation:g}"
-        )
-        return [Image(data=data, format="png"), f"{caption} [{pose}; scene {scene_id[:12]}]"]
-
-    async def spatial(scene_id: str, name: str, arguments: dict[str, Any]) -> CallToolResult:
-        """One spatial tool call: the agent's validation and execution; the sentence as
-        text (with the map's image), the JSON object as structured content."""
-        try:
-            scene = store.get(scene_id)
+            scene = await store.run(lambda: store.get(scene_id))
         except Think3DError as exc:
             raise fail(exc) from None
         given = {key: value for key, value in arguments.items() if value is not None}
@@ -286,13 +331,16 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         if isinstance(checked, ToolError):
             raise MCPToolError(checked.message)
         points = store.point_book(scene_id)
-        number = store.next_render(scene_id) if name == "top_down_map" else 0
+        # Captions count a scene's images across calls.
+        number = store.next_render(scene_id) if name in IMAGE_TOOLS else 0
 
         def work() -> tuple[str, dict[str, Any] | None, bytes | None]:
-            with store.tool_lock:
+            with store.tool_lock:  # named points are numbered in call order
                 output = SPATIAL_TOOLS.execute(
                     scene, checked, points, render_number=number, size=render_size
                 )
+            # PNG, not JPEG as for the agent: an MCP client may show or keep the image, and
+            # the render's exact pixels (think3d render gives the same) are worth the bytes.
             image = None if output.image is None else encode_image(output.image, "png")
             return output.text, output.data, image
 
@@ -300,54 +348,85 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
             text, data, image = await store.run(work)
         except InvalidInputError as exc:
             raise MCPToolError(f"Error: {exc}") from None
+        if isinstance(checked, RenderArgs):
+            pose = (
+                f"camera={checked.camera} mode={checked.mode} azimuth={checked.azimuth:g} "
+                f"elevation={checked.elevation:g}"
+            )
+            text = f"{text} [{pose}; scene {scene_id[:12]}]"
         content: list[Any] = [TextContent(type="text", text=text)]
         if image is not None:
-            content.insert(
-                0,
-                ImageContent(
-                    type="image", data=base64.b64encode(image).decode(), mime_type="image/png"
-                ),
-            )
+            encoded = base64.b64encode(image).decode()
+            content.insert(0, ImageContent(type="image", data=encoded, mime_type="image/png"))
         return CallToolResult(content=content, structured_content=data)
 
+    # The arguments are typed Any: the agent's validator checks them and says what is wrong
+    # in its own words; the advertised schema is the agent's (_Think3DServer.list_tools).
+    @server.tool(description=SPATIAL_TOOLS.description("render_view") + _SCENE_ID)
+    async def render_view(
+        scene_id: Any = None,
+        camera: Any = None,
+        mode: Any = None,
+        azimuth: Any = None,
+        elevation: Any = None,
+    ) -> CallToolResult:
+        arguments = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
+        return await agent_tool(scene_id, "render_view", arguments)
+
     @server.tool(description=SPATIAL_TOOLS.description("camera_pose") + _SCENE_ID)
-    async def camera_pose(scene_id: str, camera: int, relative_to: int = 1) -> CallToolResult:
-        return await spatial(
-            scene_id, "camera_pose", {"camera": camera, "relative_to": relative_to}
-        )
+    async def camera_pose(
+        scene_id: Any = None, camera: Any = None, relative_to: Any = None
+    ) -> CallToolResult:
+        arguments = {"camera": camera, "relative_to": relative_to}
+        return await agent_tool(scene_id, "camera_pose", arguments)
 
     @server.tool(description=SPATIAL_TOOLS.description("locate") + _SCENE_ID)
     async def locate(
-        scene_id: str,
-        camera: int,
-        x: float | None = None,
-        y: float | None = None,
-        box: list[float] | None = None,
-        label: str | None = None,
+        scene_id: Any = None,
+        camera: Any = None,
+        x: Any = None,
+        y: Any = None,
+        box: Any = None,
+        label: Any = None,
     ) -> CallToolResult:
         arguments = {"camera": camera, "x": x, "y": y, "box": box, "label": label}
-        return await spatial(scene_id, "locate", arguments)
+        return await agent_tool(scene_id, "locate", arguments)
 
     @server.tool(description=SPATIAL_TOOLS.description("measure") + _SCENE_ID)
-    async def measure(scene_id: str, a: str, b: str, facing: str | None = None) -> CallToolResult:
-        return await spatial(scene_id, "measure", {"a": a, "b": b, "facing": facing})
+    async def measure(
+        scene_id: Any = None, a: Any = None, b: Any = None, facing: Any = None
+    ) -> CallToolResult:
+        return await agent_tool(scene_id, "measure", {"a": a, "b": b, "facing": facing})
 
     @server.tool(description=SPATIAL_TOOLS.description("top_down_map") + _SCENE_ID)
-    async def top_down_map(scene_id: str) -> CallToolResult:
-        return await spatial(scene_id, "top_down_map", {})
+    async def top_down_map(scene_id: Any = None) -> CallToolResult:
+        return await agent_tool(scene_id, "top_down_map", {})
 
     @server.tool()
-    def scene_info(scene_id: str) -> dict[str, Any]:
-        """Cameras, point count and bounds of a scene."""
+    async def scene_info(scene_id: str) -> dict[str, Any]:
+        """Cameras, point count and bounds of a scene (also one another think3d process made:
+        scenes are found in the reconstruction cache)."""
         try:
-            return summary(scene_id, store.get(scene_id))
+            scene = await store.run(lambda: store.get(scene_id))
         except Think3DError as exc:
             raise fail(exc) from None
+        return summary(scene_id, scene)
 
     @server.tool()
-    def list_scenes() -> list[dict[str, Any]]:
-        """The scenes reconstructed or opened in this session."""
-        return [summary(scene_id, scene) for scene_id, scene in sorted(store.scenes.items())]
+    async def list_scenes() -> list[dict[str, Any]]:
+        """The scenes of this session (with their size and bounds), then the scene ids the
+        reconstruction cache holds from earlier sessions (usable in every tool)."""
+
+        def work() -> list[dict[str, Any]]:
+            loaded = [summary(k, v) for k, v in sorted(store.scenes.items())]
+            cached = [
+                {"scene_id": key, "cached": True}
+                for key in store.cached_ids()
+                if key not in store.scenes
+            ]
+            return loaded + cached
+
+        return await store.run(work)
 
     return server
 
