@@ -230,6 +230,7 @@ def test_vsi_table_has_the_paper_columns_and_blink_beside(tmp_path: Path):
             "category": "Multi-view",
             "correct": k < 3,
             "options": {"A": "", "B": ""},
+            "answer": "B" if k else "A",
         }
         for k in range(4)
     ]
@@ -247,7 +248,8 @@ def test_vsi_table_has_the_paper_columns_and_blink_beside(tmp_path: Path):
     assert cells["Rel. Dir."][2] == 30
     assert cells["Avg"][0] == pytest.approx((40 + 60 + 50 + 70) / 4)
     assert cells["BLINK MV"][0] == 75.0
-    assert table.chance["BLINK MV"] == pytest.approx(55.639, abs=1e-3)
+    # Always (B) on these four items (3 of 4 are B), not the val split's 55.64 %.
+    assert table.chance["BLINK MV"] == pytest.approx(75.0)
 
 
 def test_vsi_chance_row_fills_rel_dir_and_avg_like_the_accuracy():

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from think3d._json import read_jsonl
 from think3d.agent.build import AgentSettings, build_agent
-from think3d.bench.datasets import BENCHMARKS, load_benchmark
+from think3d.bench.datasets import BENCHMARKS, load_benchmark, mindcube_setting
+from think3d.bench.harness_files import PredictionSource, read_predictions
 from think3d.bench.paper import PAPER_MODELS
 from think3d.bench.report import ReportTable, build_table
 from think3d.bench.results import ResultRow, failures, read_results
@@ -173,19 +173,23 @@ def rescore(
     data_dir: str | os.PathLike[str] | None = None,
     official_only: bool = False,
     lenient: bool | None = None,
+    source: PredictionSource = "think3d",
 ) -> Rescored:
     """Score a JSONL of model outputs (``id``, ``output`` and optionally ``answer``,
     ``options``, ``category``, ``run``), read exactly as evaluation reads answers; answers,
     options and categories missing from a line come from the benchmark's own files.
 
     Args:
+        source: who wrote the file: ``think3d`` (that JSONL), ``lmms-eval`` (its
+            ``samples_<task>.jsonl``) or ``vlmevalkit`` (its prediction table); see
+            :mod:`think3d.bench.harness_files`.
         official_only: the benchmark's official extractor alone (no ``<answer>`` tag first).
         lenient: also our fallbacks after it (default: BLINK only).
     """
     if benchmark not in BENCHMARKS:
         raise InvalidInputError(f"benchmark: {benchmark!r}; use one of {', '.join(BENCHMARKS)}")
     path = Path(predictions)
-    lines = read_jsonl(path)
+    lines = read_predictions(path, source)
     # The data set is read only when a line lacks its answer: rescoring a self-contained file
     # needs neither the benchmark's files nor the hub.
     known = _known_samples(benchmark, data_dir) if any("answer" not in r for r in lines) else {}
@@ -234,7 +238,10 @@ def _rescored_row(
         raise InvalidInputError("no answer in the file or the data set")
     output = line.get("output")
     default_category = sample.category if sample else _ONE_CATEGORY.get(benchmark, "all")
-    category = line.get("category") or default_category
+    if benchmark == "mindcube" and sample is None and isinstance(sample_id, str):
+        default_category = mindcube_setting(sample_id) or default_category  # the id's prefix
+    # A benchmark with one report column has one category, whatever a harness calls it.
+    category = _ONE_CATEGORY.get(benchmark) or line.get("category") or default_category
     for name, value in (("answer", answer), ("output", output), ("category", category)):
         if value is not None and not isinstance(value, str | int | float):
             raise InvalidInputError(f"{name} must be text, got {type(value).__name__}")

@@ -24,8 +24,8 @@ from think3d._json import read_json
 from think3d.answers import offered_letters
 from think3d.bench.paper import MINDCUBE_COMPOSITION_NOTE, compare
 from think3d.bench.results import ResultRow, read_results
-from think3d.bench.scoring import BLINK_CHANCE_ALWAYS_B, mean_std
 from think3d.bench.scoring import accuracy as percent
+from think3d.bench.scoring import mean_std
 from think3d.errors import InvalidInputError, MissingDependencyError
 
 __all__ = [
@@ -165,10 +165,14 @@ def _counts(rows: Sequence[ResultRow], benchmark: str) -> dict[str, int]:
 
 def _chance(rows: Sequence[ResultRow], benchmark: str) -> dict[str, float]:
     """Guessing uniformly among each question's options, aggregated like the accuracy (so VSI's
-    Rel. Dir. is the mean of its levels and Avg the mean of the four tasks)."""
-    if benchmark == "blink":
-        return {"Multi-view": 100 * BLINK_CHANCE_ALWAYS_B}
+    Rel. Dir. is the mean of its levels and Avg the mean of the four tasks); for BLINK, always
+    answering (B) on the scored items."""
     first_run = min(r.run for r in rows)
+    if benchmark == "blink":
+        # BLINK's usual baseline, always answering (B), on the items scored here: 55.64 % on the
+        # whole val split (BLINK_CHANCE_ALWAYS_B), something else on any other set of items.
+        answers = [r.answer for r in rows if r.run == first_run and r.answer]
+        return {"Multi-view": 100 * answers.count("B") / len(answers)} if answers else {}
     guesses = [
         (row.run, row.category, 1.0 / len(offered_letters(row.options)))
         for row in rows
@@ -231,7 +235,8 @@ def build_table(
                     paper.setdefault(name, {})[label] = {"BLINK MV": numbers["Multi-view"]}
             for name, lines in blink.paper_notes.items():
                 notes.setdefault(name, []).extend(lines)
-            chance["BLINK MV"] = blink.chance["Multi-view"]
+            if "Multi-view" in blink.chance:
+                chance["BLINK MV"] = blink.chance["Multi-view"]
     return ReportTable(benchmark, columns, table_rows, chance, paper, notes)
 
 

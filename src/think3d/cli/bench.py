@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import typer
 
@@ -43,7 +43,11 @@ if TYPE_CHECKING:
 @app.command()
 def score(
     predictions: Annotated[
-        Path, typer.Argument(help="JSONL: id, output [, answer, options, category, run].")
+        Path,
+        typer.Argument(
+            help="JSONL: id, output [, answer, options, category, run]; or a harness's file "
+            "(--from)."
+        ),
     ],
     benchmark: Annotated[str, typer.Option(help="blink, mindcube or vsibench.")],
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files (for answers).")] = None,
@@ -60,6 +64,14 @@ def score(
             help="Also try our lenient fallbacks (method lenient_*; default: BLINK only)."
         ),
     ] = None,
+    source: Annotated[
+        Literal["think3d", "lmms-eval", "vlmevalkit"],
+        typer.Option(
+            "--from",
+            help="Who wrote the file: think3d (JSONL), lmms-eval (its samples_<task>.jsonl) or "
+            "vlmevalkit (its <model>_<dataset>.tsv/.xlsx prediction table).",
+        ),
+    ] = "think3d",
 ) -> None:
     """Re-score model outputs produced anywhere, without running a model; the table is the
     report's (each benchmark's own aggregation)."""
@@ -67,7 +79,12 @@ def score(
     from think3d.bench.evaluate import rescore
 
     scored = rescore(
-        predictions, benchmark, data_dir=data_dir, official_only=official_only, lenient=lenient
+        predictions,
+        benchmark,
+        data_dir=data_dir,
+        official_only=official_only,
+        lenient=lenient,
+        source=source,
     )
     target = output_path or predictions.with_suffix(".scored.jsonl")
     atomic_write_bytes(target, "".join(json.dumps(r) + "\n" for r in scored.lines).encode())
