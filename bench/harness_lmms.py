@@ -18,7 +18,9 @@ What runs, all on loopback:
    ``openai_compatible_chat`` model calls;
 4. lmms-eval's accuracy (its results file; its exit status is 0 even on errors, so the file is
    what counts), ``think3d score --from lmms-eval`` on its samples file, and ``think3d eval``'s
-   accuracy on the same items, printed side by side; they must agree within one item.
+   accuracy on the same items, printed side by side; they must agree within one item. Also
+   printed: lmms-eval's accuracy with ``--reply full`` (the reasoning before the answer, as
+   ``think3d serve`` replied before: lmms-eval reads the leading letter, so about 0 %).
 """
 
 from __future__ import annotations
@@ -134,6 +136,8 @@ def lmms_accuracy(python: Path, work: Path, url: str) -> tuple[float, Path]:
         "--batch_size", "1", "--log_samples", "--output_path", str(work / "logs"),
     ]  # fmt: skip
     started = time.perf_counter()
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "data").symlink_to(work.parent / "data")  # the task reads data/ where it runs
     done = subprocess.run(command, cwd=work, env=env, capture_output=True, text=True)
     print(f"lmms-eval exited {done.returncode} after {time.perf_counter() - started:.1f} s")
     results = sorted((work / "logs").rglob("*results*.json"))
@@ -149,10 +153,12 @@ def lmms_accuracy(python: Path, work: Path, url: str) -> tuple[float, Path]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--items", type=int, default=24)
+    parser.add_argument("--keep", type=Path, help="work in this folder and keep its files")
     args = parser.parse_args()
     python = ensure_environment()
     with tempfile.TemporaryDirectory() as folder:
-        work = Path(folder)
+        work = args.keep or Path(folder)
+        work.mkdir(parents=True, exist_ok=True)
         data = write_blink(work / "data" / "blink", args.items)
         os.environ["THINK3D_CACHE_DIR"] = str(work / "cache")
         with ChatServer(responder=responder) as backend:
@@ -160,9 +166,12 @@ def main() -> None:
                 model=f"openai:scripted@{backend.base_url}", max_renders=0, backend=None
             )
             agent = build_agent(settings)
-            serve = ServeSettings(name="think3d/scripted", out=work / "serve")
-            with running(build_app(agent, serve)) as url:
-                harness, samples = lmms_accuracy(python, work, url)
+            scores = {}
+            for mode in ("full", "answer"):  # full: what the harnesses scored before
+                serve = ServeSettings(name="think3d/scripted", out=work / "serve", reply=mode)
+                with running(build_app(agent, serve)) as url:
+                    scores[mode], samples = lmms_accuracy(python, work / mode, url)
+            harness = scores["answer"]
             outcome = evaluate(
                 EvalSettings(benchmark="blink", subset="val", data_dir=data, agent=settings),
                 work / "eval",
@@ -172,6 +181,7 @@ def main() -> None:
         again = 100 * sum(r.correct for r in rescored.rows) / len(rescored.rows)
     expected = 100 * sum(1 for k in range(1, args.items + 1) if k % 4) / args.items
     print(f"items: {args.items}; the scripted model is right on {expected:.2f} %")
+    print(f"{'lmms-eval (think3d serve --reply full)':>44}: {scores['full']:6.2f} %")
     print(f"{'lmms-eval (think3d serve --reply answer)':>44}: {harness:6.2f} %")
     print(f"{'think3d score --from lmms-eval (same file)':>44}: {again:6.2f} %")
     print(f"{'think3d eval (same items, same replies)':>44}: {ours:6.2f} %")

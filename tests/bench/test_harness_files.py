@@ -21,15 +21,20 @@ ANSWERS = ["(B)", "(A)", "(A)", "(A)", "(B)", "(B)"]
 
 
 def lmms_blink_samples(path: Path) -> Path:
-    """A samples_blink_multi_view_reasoning.jsonl as lmms-eval --log_samples writes it."""
+    """A samples_think3d_blink_multi_view.jsonl as lmms-eval 0.7.3 --log_samples writes it
+    (the fields of a real one, images left out)."""
     lines = []
     for k, (said, answer) in enumerate(zip(REPLIES, ANSWERS, strict=True)):
-        doc = {"idx": f"val_Multi-view_Reasoning_{k + 1}", "answer": answer,
-               "choices": ["left", "right"], "sub_task": "Multi-view_Reasoning"}  # fmt: skip
-        hit = lmms_blink(said) == answer.strip("()")
+        parsed = lmms_blink(said)
         lines.append({
-            "doc_id": k, "doc": doc, "target": answer, "arguments": [], "resps": [[said]],
-            "filtered_resps": [said], "blink_acc": {"id": doc["idx"], "is_correct": hit},
+            "doc_id": k, "target": answer, "filtered_resps": said,
+            "token_counts": [{"input_tokens": 100, "output_tokens": 20}], "doc_hash": "0" * 64,
+            "blink_acc": {"id": f"val_Multi-view_Reasoning_{k + 1}",
+                          "gt_content": answer.strip("()"), "pred_parsed": parsed, "pred": said,
+                          "sub_task": "Multi-view_Reasoning",
+                          "is_correct": parsed == answer.strip("()")},
+            "input": "Note: You only need to respond with A, B without providing any additional "
+                     "information.\nIs the camera moving left or right?\n(A) left\n(B) right",
         })  # fmt: skip
     path.write_text("".join(json.dumps(line) + "\n" for line in lines))
     return path
@@ -38,8 +43,8 @@ def lmms_blink_samples(path: Path) -> Path:
 def test_an_lmms_eval_samples_file_scores_as_lmms_eval_did(tmp_path: Path):
     path = lmms_blink_samples(tmp_path / "samples_blink_multi_view_reasoning.jsonl")
     lines = read_predictions(path, "lmms-eval")
-    assert lines[0] == {"id": "val_Multi-view_Reasoning_1", "output": "B", "answer": "(B)",
-                        "options": ["left", "right"]}  # fmt: skip
+    assert lines[0] == {"id": "val_Multi-view_Reasoning_1", "output": "B", "answer": "B",
+                        "options": {"A": "left", "B": "right"}}  # fmt: skip
     scored = rescore(path, "blink", source="lmms-eval")
     theirs = [json.loads(line)["blink_acc"]["is_correct"] for line in path.read_text().splitlines()]
     # lmms-eval reads a leading letter only: the tagged reply (5) is its miss, our hit.
@@ -77,6 +82,13 @@ def test_harness_files_that_are_not_what_they_claim_say_so(tmp_path: Path):
     ours.write_text(json.dumps({"id": "x", "output": "B", "answer": "B"}) + "\n")
     with pytest.raises(InvalidInputError, match="not an lmms-eval samples file"):
         read_predictions(ours, "lmms-eval")
+    older = tmp_path / "older.jsonl"  # an older lmms-eval: the data set's row as "doc"
+    doc = {"idx": "val_Multi-view_Reasoning_9", "answer": "(A)", "choices": ["left", "right"]}
+    older.write_text(json.dumps({"doc_id": 8, "doc": doc, "resps": [["A"]]}) + "\n")
+    assert read_predictions(older, "lmms-eval") == [
+        {"id": "val_Multi-view_Reasoning_9", "output": "A", "answer": "(A)",
+         "options": ["left", "right"]}
+    ]  # fmt: skip
     table = tmp_path / "t.tsv"
     table.write_text("id\tanswer\nx\tB\n")
     with pytest.raises(InvalidInputError, match="not a VLMEvalKit prediction table"):

@@ -3,9 +3,10 @@
 harness run with the benchmarks' official extractors, without conversion by hand.
 
 * ``lmms-eval``: the ``samples_<task>.jsonl`` that ``--log_samples`` writes, one line per
-  document: ``doc`` (the data set's row: BLINK's ``idx``/``answer``/``choices``, MindCube's
-  ``id``/``gt_answer``, VSI-Bench's ``id``/``ground_truth``/``options``/``question_type``),
-  ``target``, ``resps`` and ``filtered_resps`` (the reply, after the task's filters).
+  document: ``doc_id``, ``target``, ``filtered_resps`` (the reply, after the task's filters;
+  ``resps`` before them) and the task's metric entries, which name the item (0.7.3's BLINK:
+  ``blink_acc: {"id", "gt_content", ...}``; VSI-Bench's entry is the whole row, with
+  ``question_type``); older versions write the row itself as ``doc``.
 * ``vlmevalkit``: its prediction table ``<model>_<dataset>.tsv`` (or ``.csv``; ``.xlsx`` with
   openpyxl installed): ``index``, ``question``, the option columns ``A``, ``B``, …, ``answer``,
   ``prediction`` and, when the data set has one, ``category``.
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 from think3d._json import read_jsonl
+from think3d.bench.datasets import parse_inline_options
 from think3d.errors import InvalidInputError, MissingDependencyError
 from think3d.limits import echo
 
@@ -54,14 +56,18 @@ def read_predictions(
 
 
 def _lmms_eval_line(line: dict[str, Any]) -> dict[str, Any]:
-    doc = line.get("doc")
-    if not isinstance(doc, dict):
+    if not isinstance(line, dict) or not ("filtered_resps" in line or "resps" in line):
         raise InvalidInputError(
-            "no 'doc' object: not an lmms-eval samples file (run lmms-eval with --log_samples "
-            "and give its samples_<task>.jsonl)"
+            "no 'filtered_resps' or 'resps': not an lmms-eval samples file (run lmms-eval with "
+            "--log_samples and give its samples_<task>.jsonl)"
         )
+    doc = _document(line)
     sample_id = doc.get("idx", doc.get("id", line.get("doc_id")))
-    answer = doc.get("answer", doc.get("gt_answer", doc.get("ground_truth", line.get("target"))))
+    answer = line.get("target")
+    for key in ("answer", "gt_answer", "ground_truth", "gt_content"):  # the data set's own
+        if doc.get(key) not in (None, ""):
+            answer = doc[key]
+            break
     prediction: dict[str, Any] = {
         "id": str(sample_id),
         "output": _reply(line),
@@ -70,9 +76,36 @@ def _lmms_eval_line(line: dict[str, Any]) -> dict[str, Any]:
     options = doc.get("choices", doc.get("options"))
     if isinstance(options, list) and options:
         prediction["options"] = options
+    elif isinstance(line.get("input"), str):  # 0.7 keeps only the prompt: its listed options
+        listed = _listed_options(line["input"])
+        if listed:
+            prediction["options"] = listed
     if isinstance(doc.get("question_type"), str):  # VSI-Bench's task
         prediction["category"] = doc["question_type"]
     return {key: value for key, value in prediction.items() if value is not None}
+
+
+def _document(line: dict[str, Any]) -> dict[str, Any]:
+    """What the line says of its item: ``doc`` (older lmms-eval), else the metric entry that
+    names the item (0.7 writes e.g. ``blink_acc: {"id", "gt_content", ...}``; VSI-Bench's is the
+    whole row), else nothing (the ``doc_id`` and ``target`` then stand in)."""
+    if isinstance(line.get("doc"), dict):
+        return line["doc"]
+    for value in line.values():
+        if isinstance(value, dict) and ("id" in value or "idx" in value):
+            return value
+    return {}
+
+
+def _listed_options(prompt: str) -> dict[str, str]:
+    """The options a prompt lists (``(A) left`` / ``A. left``), read from its last lines: an
+    instruction line before them may name letters too ("respond with A, B")."""
+    lines = prompt.splitlines()
+    for start in range(len(lines)):
+        options = parse_inline_options("\n".join(lines[start:]))
+        if options:
+            return options
+    return {}
 
 
 def _reply(line: dict[str, Any]) -> str:
