@@ -40,19 +40,21 @@ def viewer(room):
 
 
 def test_the_scene_the_cameras_and_the_panel_is_exactly_render_view(viewer, room):
-    assert all(f"camera {k}" in viewer.handles for k in range(1, 5)) and "virtual" in viewer.handles
+    assert all(f"camera {k}" in viewer.handles for k in range(1, 5))
     assert room.num_points > 5_000 and len(viewer.handles["points"].points) <= 5_000
-    viewer.camera.value, viewer.mode.value = "3", "ego"
-    viewer.azimuth.value, viewer.elevation.value = 60, -20  # each fires the panel's update
+    panel = viewer.open_panel()
+    assert "virtual" in panel.handles
+    panel.camera.value, panel.mode.value = "3", "ego"
+    panel.azimuth.value, panel.elevation.value = 60, -20  # each fires the panel's update
     expected, _ = render_tool_view(RENDER_VIEW, room, RenderArgs(3, "ego", 60.0, -20.0), 1, 512)
-    assert np.array_equal(viewer.panel.image, expected.image)
-    call = json.loads(viewer.call.value)
+    assert np.array_equal(panel.panel.image, expected.image)
+    call = json.loads(panel.call.value)
     assert call == {
         "name": "render_view",
         "arguments": {"camera": 3, "mode": "ego", "azimuth": 60.0, "elevation": -20.0},
     }
-    assert np.allclose(viewer.handles["virtual"].position, expected.camera.t, atol=1e-5)
-    assert tuple(viewer.handles["camera 3"].color) != tuple(viewer.handles["camera 1"].color)
+    assert np.allclose(panel.handles["virtual"].position, expected.camera.t, atol=1e-5)
+    assert np.array_equal(panel.input.image, viewer.input_image(3))  # the chosen camera's
 
 
 @pytest.fixture
@@ -84,10 +86,11 @@ def test_an_episode_has_one_frustum_per_render_at_its_pose(episode_folder, room,
             expected, _ = render_tool_view(RENDER_VIEW, room, view.args, view.number, 512)
             handle = viewer.handles[f"render {view.number}"]
             assert np.allclose(handle.position, expected.camera.t, atol=1e-5)
-        viewer.show_view(2)
+        panel = viewer.open_panel()
+        panel.show_view(2)
         expected, _ = render_tool_view(RENDER_VIEW, room, inputs.views[1].args, 1, 512)
-        assert np.array_equal(viewer.panel.image, expected.image)
-        assert viewer.arguments() == inputs.views[1].args
+        assert np.array_equal(panel.panel.image, expected.image)
+        assert panel.arguments() == inputs.views[1].args
     finally:
         viewer.stop()
 
@@ -201,8 +204,49 @@ def test_an_episodes_spatial_tools_are_drawn_and_the_panel_draws_the_map(room, r
         assert np.allclose(line, [room.camera(1).t, room.camera(3).t], atol=1e-6)
         assert viewer.handles["map 3"].image.shape == inputs.tool_results[2].image.shape
         assert '"tool": "locate"' in viewer.handles["tool results"].value
-        drawn = viewer.show_map()  # the panel's button: the tool on the scene, P1 marked
+        panel = viewer.open_panel()
+        drawn = panel.show_map()  # the panel's button: the tool on the scene, P1 marked
         assert drawn.shape == (512, 512, 3)
-        assert json.loads(viewer.call.value)["name"] == "top_down_map"
+        assert json.loads(panel.call.value)["name"] == "top_down_map"
     finally:
         viewer.stop()
+
+
+def test_the_first_frame_is_the_documented_view_with_the_scenes_up(viewer, room):
+    from think3d.geometry import gravity_up, make_view
+    from think3d.viz.viewer import INITIAL_VIEW, ViewerCamera
+
+    from .conftest import browser_tab
+
+    view = make_view(room, 1, "global", 0.0, 30.0, 512)
+    assert (INITIAL_VIEW.mode, INITIAL_VIEW.azimuth, INITIAL_VIEW.elevation) == ("global", 0, 30)
+    expected = ViewerCamera.of(view.camera, view.near, room)
+    assert np.allclose(viewer.initial.position, view.camera.t)
+    assert np.allclose(viewer.server.initial_camera.position, expected.position)
+    assert np.allclose(viewer.server.initial_camera.look_at, expected.look_at)
+    # Up is the scene's (gravity: -y for these level cameras), so the floor is down.
+    assert np.allclose(expected.up, gravity_up(room), atol=0.1)
+    with browser_tab(viewer) as panel:
+        client = panel.client
+        assert np.allclose(client.camera.position, expected.position, atol=1e-6)
+        pose = panel.go_to_camera(3, client)  # the 3D view then matches input image 3
+        assert np.allclose(client.camera.position, room.camera(3).t, atol=1e-6)
+        assert np.allclose(pose.look_at - pose.position, room.camera(3).forward * np.linalg.norm(
+            room.center - room.camera(3).t), atol=1e-6)  # fmt: skip
+        panel.reset_view(client)
+        assert np.allclose(client.camera.position, expected.position, atol=1e-6)
+
+
+def test_two_tabs_have_their_own_panels(viewer, room):
+    from .conftest import browser_tab
+
+    with browser_tab(viewer) as first, browser_tab(viewer) as second:
+        assert first.client.client_id != second.client.client_id
+        first.azimuth.value = 90
+        second.camera.value, second.mode.value = "2", "ego"
+        for panel, args in ((first, RenderArgs(1, "global", 90.0, 30.0)),
+                            (second, RenderArgs(2, "ego", 0.0, 30.0))):  # fmt: skip
+            assert panel.arguments() == args
+            expected, _ = render_tool_view(RENDER_VIEW, room, args, 1, 512)
+            assert np.array_equal(panel.panel.image, expected.image)
+        assert not np.array_equal(first.panel.image, second.panel.image)

@@ -32,6 +32,7 @@ from think3d.agent.tool import (
 )
 from think3d.agent.trajectory import Trajectory, load_trajectory
 from think3d.errors import InvalidInputError, MissingDependencyError
+from think3d.geometry import gravity_up, make_view
 from think3d.images import decode_image, load_image
 from think3d.render import RenderOptions, render_points
 from think3d.scene import Camera, Scene
@@ -40,11 +41,15 @@ if TYPE_CHECKING:
     from think3d.bench.results import ResultRow
 
 __all__ = [
+    "INITIAL_VIEW",
     "Think3DViewer",
+    "ToolPanel",
     "ToolResultView",
     "ViewInputs",
+    "ViewerCamera",
     "episode_tool_results",
     "episode_views",
+    "initial_camera",
     "open_view_inputs",
     "run_views",
 ]
@@ -118,6 +123,184 @@ def _wxyz(camera: Camera) -> np.ndarray:
     return viser.transforms.SO3.from_matrix(camera.R).wxyz
 
 
+INITIAL_VIEW = RenderArgs(camera=1, mode="global", azimuth=0.0, elevation=30.0)
+"""The viewer's first frame (and its "reset view"): the tool's own global view of camera 1
+from 30° above, ``render_view(1, "global", 0, 30)``; it frames the whole scene (the view backs
+off until most of it fits, and what lies between is cut away by the camera's near plane)."""
+
+
+@dataclass(frozen=True)
+class ViewerCamera:
+    """A pose of the browser's camera in world coordinates: where it is, the point it looks
+    at, the up direction it orbits about (the scene's gravity), its vertical field of view
+    (radians) and its near plane."""
+
+    position: np.ndarray
+    look_at: np.ndarray
+    up: np.ndarray
+    fov: float
+    near: float
+
+    @classmethod
+    def of(cls, camera: Camera, near: float | None, scene: Scene) -> ViewerCamera:
+        """The browser camera that sees what ``camera`` sees (``near``: a cutaway plane)."""
+        distance = max(float(np.linalg.norm(scene.center - camera.t)), 1e-3)
+        return cls(
+            position=np.asarray(camera.t, dtype=np.float64),
+            look_at=np.asarray(camera.t + camera.forward * distance, dtype=np.float64),
+            # The orbit's up, not the camera's tilt: the scene's gravity, so the floor is down.
+            up=gravity_up(scene),
+            fov=float(2 * np.arctan2(camera.height / 2, camera.K[1, 1])),
+            near=float(near) if near else max(1e-3, 1e-3 * float(scene.radius)),
+        )
+
+    def apply(self, target: Any) -> None:
+        """Set a viser camera (a client's, or the server's initial camera) to this pose."""
+        target.position = self.position
+        target.look_at = self.look_at
+        if hasattr(target, "up_direction"):
+            target.up_direction = self.up
+        else:
+            target.up = self.up
+        target.fov = self.fov
+        target.near = self.near
+
+
+def initial_camera(
+    scene: Scene, tool: ToolSpec = RENDER_VIEW, size: int = RENDER_SIZE
+) -> ViewerCamera:
+    """The viewer's first frame: :data:`INITIAL_VIEW` as the render tool makes it."""
+    args = INITIAL_VIEW
+    view = make_view(scene, args.camera, args.mode, args.azimuth, args.elevation, size,
+                     view_options=tool.view_options)  # fmt: skip
+    return ViewerCamera.of(view.camera, view.near, scene)
+
+
+@dataclass
+class ToolPanel:
+    """One browser tab's panel: the render tool's own controls, with its image on top and the
+    chosen camera's input image below them, a "reset view" and a "go to camera" button. Each
+    connected client gets its own (viser's per-client GUI), so tabs never share sliders."""
+
+    viewer: Think3DViewer
+    gui: Any
+    scene_api: Any
+    client: Any = None
+    handles: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        viewer, gui = self.viewer, self.gui
+        scene = viewer.scene
+        gui.add_markdown(
+            f"**{viewer.title}** · {scene.num_points:,} points, {scene.num_cameras} cameras"
+        )
+        with gui.add_folder("render_view"):
+            first, _ = render_tool_view(viewer.tool, scene, INITIAL_VIEW, 1, viewer.render_size)
+            # The image first, already rendered: no empty block before the first update.
+            self.panel = gui.add_image(first.image, label="render_view")
+            self.camera = gui.add_dropdown(
+                "camera", [str(k) for k in range(1, scene.num_cameras + 1)], initial_value="1"
+            )
+            modes = list(viewer.tool.modes)
+            self.mode = gui.add_dropdown("mode", modes, initial_value=INITIAL_VIEW.mode)
+            self.azimuth = gui.add_slider("azimuth", -180, 180, 5, INITIAL_VIEW.azimuth)
+            self.elevation = gui.add_slider("elevation", -90, 90, 5, INITIAL_VIEW.elevation)
+            self.call = gui.add_text("tool call", "", multiline=True, disabled=True)
+            copy = gui.add_button("copy tool call")
+        with gui.add_folder("input image"):
+            self.input = gui.add_image(viewer.input_image(1), label="camera 1")
+            go = gui.add_button("go to camera")
+            reset = gui.add_button("reset view")
+        for handle in (self.camera, self.mode, self.azimuth, self.elevation):
+            handle.on_update(lambda _event: self.update())
+        self.camera.on_update(lambda _event: self._show_input())
+
+        copy.on_click(
+            lambda event: event.client.add_notification(
+                "tool call", self.call.value, auto_close_seconds=8
+            )
+        )
+        go.on_click(lambda event: self.go_to_camera(int(self.camera.value), event.client))
+        reset.on_click(lambda event: self.reset_view(event.client))
+        draw_map = gui.add_button("top-down map")
+        draw_map.on_click(lambda _event: self.show_map())
+        if viewer.views:
+            self.step = gui.add_slider("render", 1, len(viewer.views), 1, 1)
+            self.step.on_update(lambda _event: self.show_view(int(self.step.value)))
+        self.update()
+
+    def arguments(self) -> RenderArgs:
+        return RenderArgs(
+            camera=int(self.camera.value),
+            mode=self.mode.value,
+            azimuth=float(self.azimuth.value),
+            elevation=float(self.elevation.value),
+        )
+
+    def update(self) -> np.ndarray:
+        """Render the panel's view (as the tool does), move its virtual frustum; the image."""
+        viewer, args = self.viewer, self.arguments()
+        result, caption = render_tool_view(viewer.tool, viewer.scene, args, 1, viewer.render_size)
+        self.panel.image = result.image
+        self.call.value = json.dumps({"name": viewer.tool.name, "arguments": args.to_json()})
+        self.handles["virtual"] = viewer._frustum(
+            "/virtual", result.camera, _VIRTUAL_COLOR, None, self.scene_api
+        )
+        self.last_caption = caption
+        return result.image
+
+    def _show_input(self) -> None:
+        number = int(self.camera.value)
+        self.input.image = self.viewer.input_image(number)
+        self.input.label = f"camera {number}"
+
+    def go_to_camera(self, number: int, client: Any = None) -> ViewerCamera:
+        """Put the browser camera at input camera ``number``: the 3D view then matches image
+        ``number``."""
+        camera = self.viewer.scene.camera(number)
+        pose = ViewerCamera.of(camera, None, self.viewer.scene)
+        target = client if client is not None else self.client
+        if target is not None:
+            pose.apply(target.camera)
+        return pose
+
+    def reset_view(self, client: Any = None) -> ViewerCamera:
+        """Back to the first frame (:data:`INITIAL_VIEW`)."""
+        pose = self.viewer.initial
+        target = client if client is not None else self.client
+        if target is not None:
+            pose.apply(target.camera)
+        return pose
+
+    def show_view(self, number: int) -> None:
+        """Set the panel to render ``number`` of the episode (highlighted in the scene)."""
+        view = self.viewer.views[number - 1]
+        self.camera.value, self.mode.value = str(view.args.camera), view.args.mode
+        self.azimuth.value, self.elevation.value = view.args.azimuth, view.args.elevation
+        for other in self.viewer.views:
+            handle = self.viewer.handles[f"render {other.number}"]
+            handle.color = _VIRTUAL_COLOR if other.number == number else _RENDER_COLOR
+        self.update()
+
+    def show_map(self) -> np.ndarray:
+        """Run the ``top_down_map`` tool on the scene (with the episode's named points) and
+        show its image and JSON in the panel."""
+        from think3d.spatial import Place, top_down_map
+
+        viewer = self.viewer
+        places = []
+        for result in viewer.tool_results:  # the episode's named points, where it found them
+            position = _position(result.data.get("position_world"))
+            if result.tool == "locate" and position is not None:
+                places.append(Place(str(result.data.get("point", "?"))[:12], tuple(position)))
+        drawn = top_down_map(viewer.scene, places, size=max(64, viewer.render_size))
+        if "map" not in self.handles:
+            self.handles["map"] = self.gui.add_image(drawn.image, label="top_down_map")
+        self.handles["map"].image = drawn.image
+        self.call.value = json.dumps({"name": "top_down_map", "result": drawn.to_json()})
+        return drawn.image
+
+
 @dataclass
 class Think3DViewer:
     """A running viewer of ``scene``.
@@ -129,6 +312,10 @@ class Think3DViewer:
         views: an episode's renders (``episode_views``) or a run's requested viewpoints.
         max_points: points sent to the browser (an even subsample).
         tool: the render tool whose controls the panel offers.
+
+    The scene's up is its estimated gravity (:func:`~think3d.geometry.gravity_up`), so the floor
+    is down; every new tab opens on :func:`initial_camera` and gets its own :class:`ToolPanel`
+    (``panels``, by client id); :meth:`open_panel` makes one without a browser (tests, scripts).
     """
 
     scene: Scene
@@ -143,24 +330,51 @@ class Think3DViewer:
     heatmap: np.ndarray | None = None
     tool_results: Sequence[ToolResultView] = ()
     handles: dict[str, Any] = field(default_factory=dict)
+    panels: dict[int, ToolPanel] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         viser = _viser()
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         self.size = max(float(self.scene.radius) * 0.08, 1e-3)
+        self.server.scene.set_up_direction(tuple(float(v) for v in gravity_up(self.scene)))
+        self.initial = initial_camera(self.scene, self.tool, self.render_size)
+        self.initial.apply(self.server.initial_camera)
+        self._thumbnails: dict[int, np.ndarray] = {}
         self._add_scene()
-        self._add_panel()
         if self.views:
             self._add_views()
         if self.tool_results:
             self._add_tool_results()
         if self.heatmap is not None:
             self.server.gui.add_image(self.heatmap, label="azimuth x elevation of the requests")
-        self.update()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(lambda client: self.panels.pop(client.client_id, None))
+
+    def _connect(self, client: Any) -> None:
+        self.initial.apply(client.camera)
+        self.panels[client.client_id] = ToolPanel(self, client.gui, client.scene, client)
+
+    def open_panel(self) -> ToolPanel:
+        """A panel on the server's shared GUI (every tab sees it): for scripts and tests."""
+        return ToolPanel(self, self.server.gui, self.server.scene)
 
     @property
     def url(self) -> str:
         return f"http://{self.host}:{self.server.get_port()}"
+
+    def input_image(self, number: int) -> np.ndarray:
+        """Input image ``number`` as a panel thumbnail."""
+        if number not in self._thumbnails:
+            camera = self.scene.camera(number)
+            if self.images:
+                from PIL import Image
+
+                image = Image.fromarray(np.asarray(self.images[number - 1]))
+                image.thumbnail((320, 320))
+                self._thumbnails[number] = np.asarray(image)
+            else:
+                self._thumbnails[number] = self._camera_image(camera)
+        return self._thumbnails[number]
 
     # -- the 3D scene --------------------------------------------------------------------------
 
@@ -191,10 +405,15 @@ class Think3DViewer:
         ).image
 
     def _frustum(
-        self, name: str, camera: Camera, color: tuple[int, int, int], image: np.ndarray | None
+        self,
+        name: str,
+        camera: Camera,
+        color: tuple[int, int, int],
+        image: np.ndarray | None,
+        scene_api: Any = None,
     ) -> Any:
         fov = 2 * np.arctan2(camera.height / 2, camera.K[1, 1])
-        return self.server.scene.add_camera_frustum(
+        return (scene_api or self.server.scene).add_camera_frustum(
             name,
             fov=float(fov),
             aspect=camera.width / camera.height,
@@ -204,73 +423,6 @@ class Think3DViewer:
             wxyz=_wxyz(camera),
             position=camera.t,
         )
-
-    # -- the tool panel ------------------------------------------------------------------------
-
-    def _add_panel(self) -> None:
-        gui = self.server.gui
-        gui.add_markdown(
-            f"**{self.title}** · {self.scene.num_points:,} points, {self.scene.num_cameras} cameras"
-        )
-        self.camera = gui.add_dropdown(
-            "camera", [str(k) for k in range(1, self.scene.num_cameras + 1)], initial_value="1"
-        )
-        self.mode = gui.add_dropdown(
-            "mode", list(self.tool.modes), initial_value=self.tool.modes[0]
-        )
-        self.azimuth = gui.add_slider("azimuth", -180, 180, 5, 0)
-        self.elevation = gui.add_slider("elevation", -90, 90, 5, 0)
-        self.panel = gui.add_image(np.zeros((4, 4, 3), np.uint8), label="render_view")
-        self.call = gui.add_text("tool call", "", multiline=True, disabled=True)
-        copy = gui.add_button("copy tool call")
-        for handle in (self.camera, self.mode, self.azimuth, self.elevation):
-            handle.on_update(lambda _event: self.update())
-
-        @copy.on_click
-        def _(event: Any) -> None:
-            event.client.add_notification("tool call", self.call.value, auto_close_seconds=8)
-
-        draw_map = gui.add_button("top-down map")
-        draw_map.on_click(lambda _event: self.show_map())
-
-    def show_map(self) -> np.ndarray:
-        """Run the ``top_down_map`` tool on the scene (with the episode's named points) and
-        show its image and JSON in the panel."""
-        from think3d.spatial import Place, top_down_map
-
-        places = []
-        for result in self.tool_results:  # the episode's named points, where it found them
-            position = _position(result.data.get("position_world"))
-            if result.tool == "locate" and position is not None:
-                places.append(Place(str(result.data.get("point", "?"))[:12], tuple(position)))
-        drawn = top_down_map(self.scene, places, size=max(64, self.render_size))
-        if "map" not in self.handles:
-            self.handles["map"] = self.server.gui.add_image(drawn.image, label="top_down_map")
-        self.handles["map"].image = drawn.image
-        self.call.value = json.dumps({"name": "top_down_map", "result": drawn.to_json()})
-        return drawn.image
-
-    def arguments(self) -> RenderArgs:
-        return RenderArgs(
-            camera=int(self.camera.value),
-            mode=self.mode.value,
-            azimuth=float(self.azimuth.value),
-            elevation=float(self.elevation.value),
-        )
-
-    def update(self) -> np.ndarray:
-        """Render the panel's view (as the tool does), move the virtual frustum; the image."""
-        args = self.arguments()
-        result, caption = render_tool_view(self.tool, self.scene, args, 1, self.render_size)
-        self.panel.image = result.image
-        self.call.value = json.dumps({"name": self.tool.name, "arguments": args.to_json()})
-        self.handles["virtual"] = self._frustum("/virtual", result.camera, _VIRTUAL_COLOR, None)
-        for number in range(1, self.scene.num_cameras + 1):
-            self.handles[f"camera {number}"].color = (
-                _ANCHOR_COLOR if number == args.camera else _INPUT_COLOR
-            )
-        self.last_caption = caption
-        return result.image
 
     # -- episodes and runs ---------------------------------------------------------------------
 
@@ -283,18 +435,6 @@ class Think3DViewer:
             self.server.scene.add_label(
                 f"/renders/{view.number}/label", f"R{view.number}", position=camera.t
             )
-        self.step = self.server.gui.add_slider("render", 1, len(self.views), 1, 1)
-        self.step.on_update(lambda _event: self.show_view(int(self.step.value)))
-
-    def show_view(self, number: int) -> None:
-        """Set the panel to render ``number`` of the episode (highlighted in the scene)."""
-        view = self.views[number - 1]
-        self.camera.value, self.mode.value = str(view.args.camera), view.args.mode
-        self.azimuth.value, self.elevation.value = view.args.azimuth, view.args.elevation
-        for other in self.views:
-            handle = self.handles[f"render {other.number}"]
-            handle.color = _VIRTUAL_COLOR if other.number == number else _RENDER_COLOR
-        self.update()
 
     def _add_tool_results(self) -> None:
         """Named points as labelled markers, camera poses as lines between frustums, maps and
