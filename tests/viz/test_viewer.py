@@ -121,28 +121,82 @@ def test_view_without_anything_to_show_is_a_one_line_error(tmp_path):
     assert result.returncode == 2 and "scene file" in result.stderr
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (apt install chromium)")
-def test_headless_chromium_shows_the_cloud_and_the_frustums(viewer, tmp_path):
-    shot = tmp_path / "viewer.png"
+def shifted(scene, offset=(20.0, 0.0, 30.0)):
+    """``scene`` moved away from the origin (points and cameras alike)."""
+    from dataclasses import replace
 
-    def screenshot(budget_ms: int) -> np.ndarray:
+    from think3d.scene import Scene
+
+    move = np.asarray(offset, dtype=np.float32)
+    cameras = tuple(replace(c, t=c.t + move) for c in scene.cameras)
+    return Scene(points=scene.points + move, colors=scene.colors, cameras=cameras)
+
+
+def screenshot(url: str, shot: Path, ready=lambda pixels: pixels.std() > 20) -> np.ndarray:
+    """What headless Chromium shows of ``url`` (software WebGL: on two busy cores it can miss a
+    short budget, and points arrive in chunks, so the budget grows until ``ready``)."""
+    for budget_ms in (15_000, 40_000, 90_000):
         subprocess.run(
             [
                 CHROMIUM, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
                 "--enable-unsafe-swiftshader", "--window-size=1280,800",
-                f"--virtual-time-budget={budget_ms}", f"--screenshot={shot}", viewer.url,
+                f"--virtual-time-budget={budget_ms}", f"--screenshot={shot}", url,
             ],
-            capture_output=True, timeout=180, check=False,
+            capture_output=True, timeout=240, check=False,
         )  # fmt: skip
-        return np.asarray(Image.open(shot).convert("RGB")).astype(np.float64)
-
-    # Software WebGL on two busy cores can miss a short budget: give it longer before judging.
-    for budget_ms in (15_000, 40_000, 90_000):
-        pixels = screenshot(budget_ms)
-        if pixels.std() > 20:
+        pixels = np.asarray(Image.open(shot).convert("RGB")).astype(np.float64)
+        if ready(pixels):
             break
-    # Not blank: many colours (the cloud, the panel's render) and real contrast.
+    return pixels
+
+
+def scene_masks(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The canvas left of the panel, its brown floor pixels and its red and blue cube pixels."""
+    canvas = pixels[:, :900]
+    r, g, b = canvas[..., 0], canvas[..., 1], canvas[..., 2]
+    floor = (r > g) & (g > b) & (r - b > 40) & (r < 200) & (g > 40)
+    cubes = ((r > 180) & (g < 80) & (b < 80)) | ((b > 150) & (r < 80) & (g < 100))
+    return canvas, floor, cubes
+
+
+def scene_drawn(pixels: np.ndarray) -> bool:
+    _, floor, cubes = scene_masks(pixels)
+    return floor.sum() > 500 and cubes.sum() > 500
+
+
+def first_frame_shows_the_scene_upright(pixels: np.ndarray) -> None:
+    canvas, floor, cubes = scene_masks(pixels)
+    # The scene's colours, not only axes: at least 5 % of the canvas is not background.
+    assert (np.abs(canvas - 255).max(axis=-1) > 30).mean() > 0.05
+    assert floor.sum() > 500 and cubes.sum() > 500
+    rows = np.arange(canvas.shape[0])[:, None]
+    # Upright: the floor lies below the red and blue cubes in the picture.
+    assert (rows * floor).sum() / floor.sum() > (rows * cubes).sum() / cubes.sum()
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (apt install chromium)")
+def test_headless_chromium_shows_the_whole_scene_upright_on_open(room, tmp_path):
+    # Objects far from the origin: viser's default camera would show the axes and nothing else.
+    moved = shifted(room)
+    viewer = Think3DViewer(moved, port=free_port(), max_points=20_000)
+    try:
+        pixels = screenshot(viewer.url, tmp_path / "scene.png", scene_drawn)
+    finally:
+        viewer.stop()
     assert pixels.std() > 20 and len(np.unique(pixels.reshape(-1, 3), axis=0)) > 1_000
+    first_frame_shows_the_scene_upright(pixels)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (apt install chromium)")
+def test_headless_chromium_shows_an_episode_upright_on_open(episode_folder, room, tmp_path):
+    inputs = open_view_inputs(room.save(tmp_path / "room.npz"), episode_folder)
+    viewer = Think3DViewer(inputs.scene, port=free_port(), images=inputs.images,
+                           views=inputs.views, max_points=20_000)  # fmt: skip
+    try:
+        pixels = screenshot(viewer.url, tmp_path / "episode.png", scene_drawn)
+    finally:
+        viewer.stop()
+    first_frame_shows_the_scene_upright(pixels)
 
 
 def test_a_trajectorys_cache_key_or_image_never_reaches_outside_its_folder(
