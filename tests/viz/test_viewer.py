@@ -304,3 +304,29 @@ def test_two_tabs_have_their_own_panels(viewer, room):
             expected, _ = render_tool_view(RENDER_VIEW, room, args, 1, 512)
             assert np.array_equal(panel.panel.image, expected.image)
         assert not np.array_equal(first.panel.image, second.panel.image)
+
+
+def test_view_opens_images_reconstructed_through_the_cache(tmp_path, monkeypatch):
+    from think3d.recon import BackendOptions, create_backend
+    from think3d.viz.viewer import reconstructed_view_inputs
+
+    from ..recon.tiny_da3 import write_tiny
+
+    monkeypatch.setenv("THINK3D_CACHE_DIR", str(tmp_path / "cache"))
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 255, (60, 80, 3), dtype=np.uint8) for _ in range(3)]
+    backend = create_backend(
+        BackendOptions(name="da3", weights=write_tiny(tmp_path / "da3.safetensors"))
+    )
+    stages: list[str] = []
+    first = reconstructed_view_inputs(images, backend, progress=stages.append)
+    assert first.scene.num_cameras == 3 and stages  # progress reported while it runs
+    assert all(np.array_equal(a, b) for a, b in zip(first.images, images, strict=True))
+    stages.clear()
+    again = reconstructed_view_inputs(images, backend, progress=stages.append)  # the cache
+    assert np.array_equal(again.scene.points, first.scene.points)
+    viewer = Think3DViewer(again.scene, port=free_port(), images=again.images)
+    try:
+        assert np.array_equal(viewer.input_image(2).shape[:2], (60, 80))  # the photo itself
+    finally:
+        viewer.stop()

@@ -10,7 +10,14 @@ import typer
 from rich.table import Table
 
 from think3d.cli._app import (
+    BackendOption,
+    DeviceOption,
+    FramesOption,
+    PresetOption,
     SceneArgument,
+    WeightsOption,
+    _backend_options,
+    _check_inputs,
     _progress,
     _view_mode,
     _view_options,
@@ -212,9 +219,19 @@ def warmup() -> None:
 
 @app.command()
 def view(
-    scene_path: Annotated[
-        Path | None, typer.Argument(help="A scene .npz (or give --trajectory / --run).")
+    paths: Annotated[
+        list[Path] | None,
+        typer.Argument(
+            help="A scene .npz, or images to reconstruct (camera order); or give --video, "
+            "--trajectory or --run."
+        ),
     ] = None,
+    video: Annotated[Path | None, typer.Option(help="Reconstruct frames of this video.")] = None,
+    frames: FramesOption = 7,
+    backend: BackendOption = None,
+    preset: PresetOption = "small",
+    weights: WeightsOption = None,
+    device: DeviceOption = "auto",
     trajectory: Annotated[
         Path | None, typer.Option(help="An episode folder (think3d ask/eval) to step through.")
     ] = None,
@@ -235,7 +252,26 @@ def view(
     from think3d.viz.viewer import Think3DViewer, open_view_inputs
 
     started = time.perf_counter()
-    inputs = open_view_inputs(scene_path, trajectory, run, sample)
+    scene_path = paths[0] if paths and len(paths) == 1 and paths[0].suffix == ".npz" else None
+    if video is not None or (paths and scene_path is None):
+        # Images (or a video): reconstructed through the cache, progress in the terminal.
+        from think3d.images import load_inputs
+        from think3d.recon import create_backend
+        from think3d.viz.viewer import reconstructed_view_inputs
+
+        _check_inputs(paths, video)
+        with console.status("loading images") as status:
+            images = load_inputs(paths or [], video, frames)
+            options = _backend_options(backend, weights, device, preset)
+            status.update(f"{options.name}: preparing")
+            inputs = reconstructed_view_inputs(
+                images,
+                create_backend(options),
+                progress=lambda stage: status.update(f"{options.name}: {stage}"),
+                title=f"{len(images)} images ({options.name})",
+            )
+    else:
+        inputs = open_view_inputs(scene_path, trajectory, run, sample)
     viewer = Think3DViewer(
         inputs.scene,
         host=host,

@@ -51,6 +51,7 @@ __all__ = [
     "episode_views",
     "initial_camera",
     "open_view_inputs",
+    "reconstructed_view_inputs",
     "run_views",
 ]
 
@@ -517,6 +518,21 @@ class ViewInputs:
     tool_results: list[ToolResultView] = field(default_factory=list)
 
 
+def reconstructed_view_inputs(
+    images: Sequence[Any],
+    reconstructor: Any,
+    progress: Any = None,
+    title: str = "think3d",
+) -> ViewInputs:
+    """``think3d view photos/*.jpg``: the images reconstructed through the cache (a second
+    look is free), shown with their photos on the frustums."""
+    from think3d.recon import reconstruct
+
+    result = reconstruct(list(images), reconstructor, progress=progress)
+    loaded = [np.asarray(image) for image in images]
+    return ViewInputs(result.scene, loaded, title=title)
+
+
 def open_view_inputs(
     scene_path: Path | None,
     trajectory: Path | None = None,
@@ -571,5 +587,7 @@ def open_view_inputs(
             tool_results=episode_tool_results(saved),
         )
     if scene_path is None:
-        raise InvalidInputError("give a scene file, --trajectory DIR or --run DIR")
+        raise InvalidInputError(
+            "give a scene file, images (or --video), --trajectory DIR or --run DIR"
+        )
     return ViewInputs(load_scene(scene_path), title=scene_path.name)
