@@ -20,7 +20,7 @@ from think3d.agent.tool import RENDER_VIEW, RenderArgs, render_tool_view
 from think3d.viz.viewer import Think3DViewer, open_view_inputs
 
 from ..agent.conftest import make_model
-from ..chat_server import ChatServer, reply
+from ..chat_server import ChatServer, error, reply
 from ..test_cli import think3d
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -328,5 +328,67 @@ def test_view_opens_images_reconstructed_through_the_cache(tmp_path, monkeypatch
     viewer = Think3DViewer(again.scene, port=free_port(), images=again.images)
     try:
         assert np.array_equal(viewer.input_image(2).shape[:2], (60, 80))  # the photo itself
+    finally:
+        viewer.stop()
+
+
+def _comparable(document: dict) -> dict:
+    """A trajectory without what differs run to run (times, ids, the loopback server's port)."""
+    document = json.loads(json.dumps(document))
+    document.pop("seconds", None)
+    document["model"].pop("id", None)
+    document["model"]["settings"].pop("base_url", None)
+    document["task"].pop("id", None)
+    for step in document["steps"]:
+        step.pop("seconds", None)
+        step.pop("latency_s", None)
+        for call in step.get("tool_calls") or []:
+            call.pop("id", None)
+        if step.get("call"):
+            step["call"].pop("id", None)
+    return document
+
+
+def test_ask_from_the_viewer_shows_each_step_and_saves_what_ask_saves(room, room_images,
+                                                                      tmp_path):  # fmt: skip
+    from think3d.agent.build import AgentSettings, ask_question
+
+    def script():
+        return [
+            reply("Let me look from the right.", [{"arguments": {"camera": 2, "mode": "global",
+                                                                 "azimuth": 45, "elevation": 30}}]),
+            reply("The red cube is on the right. <answer>B</answer>"),
+        ]  # fmt: skip
+
+    viewer = Think3DViewer(room, port=free_port(), images=room_images, out=tmp_path / "view")
+    try:
+        panel = viewer.open_panel()
+        with ChatServer(script()) as server:
+            model = f"openai:scripted@{server.base_url}"
+            panel.ask("Where is the red cube?", ["left", "right"], model=model).join(60)
+        assert panel.lines[0].startswith("**model**: Let me look from the right.")
+        assert "render_view" in panel.lines[0] and panel.lines[1].startswith(
+            "*render_view*: Render 1"
+        )
+        assert panel.lines[-1].startswith("**model**: The red cube is on the right.")
+        assert "answer: B" in panel.status.content and panel.seen.visible
+        assert "asked 1" in panel.handles  # the render's frustum in the 3D view
+        viewed = json.loads((panel.folder / "trajectory.json").read_text())
+        # What `think3d ask` saves for the same replies: the same episode.
+        with ChatServer(script()) as server:
+            settings = AgentSettings(model=f"openai:scripted@{server.base_url}", backend=None)
+            asked = ask_question(settings, "Where is the red cube?", ["left", "right"],
+                                 images=room_images, scene=room)  # fmt: skip
+        asked.save(tmp_path / "ask")
+        expected = json.loads((tmp_path / "ask" / "trajectory.json").read_text())
+        assert _comparable(viewed) == _comparable(expected)
+        # A model that fails: said in the panel, and the viewer goes on serving.
+        with ChatServer([error(401)] * 3) as server:
+            panel.ask("Where?", ["left", "right"], model=f"openai:x@{server.base_url}").join(60)
+        assert panel.status.content.startswith("**answer: (none)** (model_error") or (
+            "error" in panel.status.content
+        )
+        panel.azimuth.value = 45  # still serving: the panel renders
+        assert panel.arguments().azimuth == 45.0
     finally:
         viewer.stop()

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
-from think3d.agent.episode import Episode, Task
+from think3d.agent.episode import Episode, Step, Task
 from think3d.agent.loop import Policy, PolicyName, Think3DAgent
 from think3d.agent.scene_source import SceneSource
 from think3d.agent.tool import RENDER_VIEW, Ablation, ToolSpec, ViewPreset
@@ -141,6 +141,7 @@ def ask_question(
     video: str | os.PathLike[str] | None = None,
     frames: int = 7,
     scene: Scene | None = None,
+    on_step: Callable[[Step], None] | None = None,
 ) -> Episode:
     """One question about ``images`` or ``frames`` frames of ``video`` (camera k is image k),
     answered by the agent ``settings`` describe: what ``think3d ask`` runs. The model's
@@ -150,6 +151,7 @@ def ask_question(
         options: the answer options, lettered A, B, ... (none: they are in the question).
         scene: a precomputed scene with one camera per image; ``None``: reconstructed on the
             model's first render (through the cache) when the policy renders.
+        on_step: called with each step as the episode adds it (the viewer's live panel).
     """
     if not question:
         raise InvalidInputError("question: the question is empty")
@@ -164,4 +166,4 @@ def ask_question(
         )
     task = Task.from_images(inputs, question, lettered(options), video_frames=video is not None)
     source = SceneSource.fixed(scene) if scene is not None else agent.scene_for(inputs)
-    return agent.run(task, source)
+    return agent.run(task, source, on_step=on_step)

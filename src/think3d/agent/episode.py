@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import os
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -28,7 +28,9 @@ __all__ = [
     "EpisodeStatus",
     "ModelStep",
     "ObservationStep",
+    "Step",
     "Task",
+    "UserStep",
     "encode_task_images",
 ]
 
@@ -186,6 +188,13 @@ class Episode:
     error: str | None = None
     seconds: dict[str, float] = field(default_factory=dict)
     reconstruction: dict[str, Any] = field(default_factory=dict)
+    on_step: Callable[[Step], None] | None = field(default=None, repr=False)
+
+    def add(self, step: Step) -> None:
+        """Append ``step`` and tell :attr:`on_step` (a viewer showing the episode live)."""
+        self.steps.append(step)
+        if self.on_step is not None:
+            self.on_step(step)
 
     @property
     def renders(self) -> list[ObservationStep]:

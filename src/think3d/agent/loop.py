@@ -14,11 +14,11 @@ from __future__ import annotations
 import json
 import random
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
-from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, UserStep
+from think3d.agent.episode import Episode, ModelStep, ObservationStep, Step, Task, UserStep
 from think3d.agent.prompts import render_prompt
 from think3d.agent.protocols import ProtocolName, build_messages, read_tool_calls, system_prompt
 from think3d.agent.scene_source import SceneSource
@@ -191,14 +191,18 @@ class Think3DAgent:
             )
         return SceneSource.lazy(images, self.reconstructor)
 
-    def run(self, task: Task, scene: SceneSource) -> Episode:
-        """Run one episode; never raises for model mistakes or model backend failures."""
+    def run(
+        self, task: Task, scene: SceneSource, on_step: Callable[[Step], None] | None = None
+    ) -> Episode:
+        """Run one episode; never raises for model mistakes or model backend failures.
+        ``on_step`` is called with each step as it is added (a viewer showing it live)."""
         episode = Episode(
             task=task,
             system_prompt=self._system_prompt(task),
             policy=self.policy.name,
             protocol=self.protocol,
             model_id=self.model.model_id,
+            on_step=on_step,
             settings={
                 **self.model.settings(),
                 "max_renders": self.max_renders,
@@ -270,7 +274,7 @@ class Think3DAgent:
         episode.add_seconds("model", time.perf_counter() - started)
         calls = read_tool_calls(reply, self.protocol, len(episode.steps)) if tools else ()
         step = ModelStep(reply=reply, tool_calls=calls)
-        episode.steps.append(step)
+        episode.add(step)
         return step
 
     def _explore(self, episode: Episode, scene: SceneSource) -> None:
@@ -288,20 +292,18 @@ class Think3DAgent:
             for call in step.tool_calls:
                 message = budget.refusal(call.name)
                 if message is not None:
-                    episode.steps.append(
-                        ObservationStep(call=call, text=message, error="budget exhausted")
-                    )
+                    episode.add(ObservationStep(call=call, text=message, error="budget exhausted"))
                     refused = True
                     continue
                 observation = self._execute(episode, scene, call, budget, points)
-                episode.steps.append(observation)
+                episode.add(observation)
                 if observation.error is None:
                     budget.spend(call.name)
             if refused:
                 break
         else:
             episode.status = "turn_limit"  # only invalid calls until the cap
-        episode.steps.append(UserStep(render_prompt("answer_now")))
+        episode.add(UserStep(render_prompt("answer_now")))
         self._ask(episode, tools=False)
 
     def _execute(
@@ -399,10 +401,8 @@ class Think3DAgent:
                 raise InvalidInputError(
                     f"fixed view camera {args.camera}: the task has {len(episode.task.images)}"
                 )
-            episode.steps.append(
-                self._run_tool(episode, scene, args, number, call=None, points=PointBook())
-            )
-        episode.steps.append(UserStep(render_prompt("injected_views", count=len(views))))
+            episode.add(self._run_tool(episode, scene, args, number, call=None, points=PointBook()))
+        episode.add(UserStep(render_prompt("injected_views", count=len(views))))
 
     def _geometry(self, episode: Episode, scene: SceneSource) -> None:
         """BLINK Multi-view's camera motion from the reconstruction alone: where camera 2
@@ -415,31 +415,31 @@ class Think3DAgent:
                 "The geometry policy answers only whether the camera moved left or right "
                 "between two images (BLINK Multi-view); this question is not one."
             )
-            episode.steps.append(ModelStep(reply=ModelReply(text=text), tool_calls=()))
+            episode.add(ModelStep(reply=ModelReply(text=text), tool_calls=()))
             return
         arguments = {"camera": 2, "relative_to": 1}
         call = ToolCall(id="geometry_0", name="camera_pose", arguments=json.dumps(arguments))
         observation = self._run_tool(
             episode, scene, CameraPoseArgs(**arguments), 1, call, PointBook()
         )
-        episode.steps.append(observation)
+        episode.add(observation)
         assert observation.data is not None  # camera_pose of two cameras always answers
         right, yaw = observation.data["position"]["right"], observation.data["yaw"]
         moved = "right" if right > 0 or (right == 0 and yaw < 0) else "left"
         text = f"{observation.text} The camera moved {moved}. <answer>{options[moved]}</answer>"
-        episode.steps.append(ModelStep(reply=ModelReply(text=text), tool_calls=()))
+        episode.add(ModelStep(reply=ModelReply(text=text), tool_calls=()))
 
     def _self_refine(self, episode: Episode) -> None:
         self._ask(episode, tools=False)
         if self.policy.name == "self-review":
             for _ in range(self.policy.refine_rounds - 1):
-                episode.steps.append(UserStep(render_prompt("review")))
+                episode.add(UserStep(render_prompt("review")))
                 self._ask(episode, tools=False)
             return
         # Self-Refine: feedback on the last answer, then a refinement that uses it; the
         # feedback turn gives no answer, so the episode ends on a refinement.
         for _ in range((self.policy.refine_rounds - 1) // 2):
-            episode.steps.append(UserStep(render_prompt("refine_feedback")))
+            episode.add(UserStep(render_prompt("refine_feedback")))
             self._ask(episode, tools=False)
-            episode.steps.append(UserStep(render_prompt("refine")))
+            episode.add(UserStep(render_prompt("refine")))
             self._ask(episode, tools=False)

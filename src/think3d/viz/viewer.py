@@ -14,8 +14,10 @@ The panel's "top-down map" button runs the ``top_down_map`` tool on the scene.
 from __future__ import annotations
 
 import json
+import threading
+import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -38,6 +40,7 @@ from think3d.render import RenderOptions, render_points
 from think3d.scene import Camera, Scene
 
 if TYPE_CHECKING:
+    from think3d.agent.build import AgentSettings
     from think3d.bench.results import ResultRow
 
 __all__ = [
@@ -228,7 +231,97 @@ class ToolPanel:
         if viewer.views:
             self.step = gui.add_slider("render", 1, len(viewer.views), 1, 1)
             self.step.on_update(lambda _event: self.show_view(int(self.step.value)))
+        self._add_ask()
         self.update()
+
+    # -- asking a question ---------------------------------------------------------------------
+
+    def _add_ask(self) -> None:
+        gui = self.gui
+        settings = self.viewer.agent_settings
+        with gui.add_folder("ask"):
+            self.model = gui.add_text("model", settings.model if settings else "")
+            self.question = gui.add_text("question", "", multiline=True)
+            self.options = gui.add_text("options", "", hint="comma-separated, lettered A, B, ...")
+            button = gui.add_button("Ask")
+            self.status = gui.add_markdown("")
+            self.log = gui.add_markdown("")
+            self.seen = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="the agent's view",
+                                      visible=False)  # fmt: skip
+        button.on_click(lambda _event: self.ask())
+        self.lines: list[str] = []
+
+    def ask(
+        self,
+        question: str | None = None,
+        options: Sequence[str] | None = None,
+        model: str | None = None,
+    ) -> threading.Thread:
+        """Run the agent ``think3d ask`` runs on this scene, in a worker thread: each step shows
+        in the panel as it happens (text, tool calls, renders, with their frustums in the 3D
+        view), the trajectory is saved under the viewer's ``out`` like ``ask``'s. A failure
+        shows in the panel; the viewer keeps serving. The thread is returned (tests wait)."""
+        from think3d.agent.build import AgentSettings, ask_question
+        from think3d.viz.trajectory_page import write_trajectory_page
+
+        viewer = self.viewer
+        question = self.question.value if question is None else question
+        if options is None:
+            options = [o.strip() for o in self.options.value.split(",") if o.strip()]
+        model = (model or self.model.value).strip()
+        self.lines = []
+        self.log.content = ""
+
+        def work() -> None:
+            try:
+                base = viewer.agent_settings or AgentSettings(model=model)
+                settings = replace(base, model=model, backend=None)
+                self.status.content = f"asking {model} ..."
+                episode = ask_question(
+                    settings, question, list(options), images=viewer.task_images(),
+                    scene=viewer.scene, on_step=self._show_step,
+                )  # fmt: skip
+                folder = viewer.out / f"{time.strftime('%Y%m%d-%H%M%S')}-{episode.task.id}"
+                episode.save(folder)
+                write_trajectory_page(folder)
+                choice = episode.answer.choice if episode.answer else None
+                self.status.content = (
+                    f"**answer: {choice or '(none)'}** ({episode.status}, "
+                    f"{len(episode.renders)} renders); saved {folder}"
+                )
+                if episode.error:
+                    self.status.content += f"\n\nerror: {episode.error}"
+                self.folder = folder
+            except Exception as exc:  # a bad key, an unknown model: said here, never a crash
+                self.status.content = f"error: {exc}"
+
+        thread = threading.Thread(target=work, daemon=True, name="think3d-ask")
+        thread.start()
+        return thread
+
+    def _show_step(self, step: Any) -> None:
+        """One step of the live episode, in the panel (and a render's frustum in 3D)."""
+        from think3d.agent.episode import ModelStep, ObservationStep
+        from think3d.images import decode_image
+
+        if isinstance(step, ModelStep):
+            calls = "".join(f"\n  → `{c.name}({c.arguments[:200]})`" for c in step.tool_calls)
+            self.lines.append(f"**model**: {step.reply.text[:600]}{calls}")
+        elif isinstance(step, ObservationStep):
+            self.lines.append(f"*{step.tool}*: {step.text[:400]}")
+            if step.image is not None:
+                self.seen.image = decode_image(step.image.data)
+                self.seen.visible = True
+            if step.args is not None:
+                camera = tool_view_camera(self.viewer.tool, self.viewer.scene, step.args,
+                                          self.viewer.render_size)  # fmt: skip
+                number = step.render_number or len(self.lines)
+                self.handles[f"asked {number}"] = self.viewer._frustum(
+                    f"/asked/{number}", camera, _RENDER_COLOR, None, self.scene_api
+                )
+        else:
+            self.lines.append(f"*think3d*: {getattr(step, 'text', '')[:300]}")
+        self.log.content = "\n\n".join(self.lines)
 
     def arguments(self) -> RenderArgs:
         return RenderArgs(
@@ -313,6 +406,9 @@ class Think3DViewer:
         views: an episode's renders (``episode_views``) or a run's requested viewpoints.
         max_points: points sent to the browser (an even subsample).
         tool: the render tool whose controls the panel offers.
+        agent_settings: the agent the panel's "Ask" runs (``--model``; the model field may
+            name another); ``None``: only the model field says which.
+        out: where asked episodes are saved (one folder each, as ``think3d ask --out``).
 
     The scene's up is its estimated gravity (:func:`~think3d.geometry.gravity_up`), so the floor
     is down; every new tab opens on :func:`initial_camera` and gets its own :class:`ToolPanel`
@@ -330,6 +426,8 @@ class Think3DViewer:
     title: str = "think3d"
     heatmap: np.ndarray | None = None
     tool_results: Sequence[ToolResultView] = ()
+    agent_settings: AgentSettings | None = None
+    out: Path = Path("runs/view")
     handles: dict[str, Any] = field(default_factory=dict)
     panels: dict[int, ToolPanel] = field(default_factory=dict)
 
@@ -362,6 +460,16 @@ class Think3DViewer:
     @property
     def url(self) -> str:
         return f"http://{self.host}:{self.server.get_port()}"
+
+    def task_images(self) -> list[np.ndarray]:
+        """The images a question is asked about: the input photos, else each camera's view of
+        the scene rendered at its own resolution."""
+        if self.images:
+            return [np.asarray(image) for image in self.images]
+        return [
+            render_points(self.scene.points, self.scene.colors, camera).image
+            for camera in self.scene.cameras
+        ]
 
     def input_image(self, number: int) -> np.ndarray:
         """Input image ``number`` as a panel thumbnail."""
