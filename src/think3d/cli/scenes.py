@@ -16,6 +16,7 @@ from think3d.cli._app import (
     PresetOption,
     SceneArgument,
     WeightsOption,
+    _agent_settings,
     _backend_options,
     _check_inputs,
     _progress,
@@ -247,6 +248,13 @@ def view(
         int, typer.Option(min=1000, help="Points sent to the browser (an even subsample).")
     ] = 300_000,
     share: Annotated[bool, typer.Option(help="Also make a public viser share URL.")] = False,
+    model: Annotated[
+        str | None,
+        typer.Option(help="The model the panel's Ask runs (a model spec, as for ask)."),
+    ] = None,
+    out: Annotated[
+        Path, typer.Option(help="Where asked episodes are saved (one folder each).")
+    ] = Path("runs/view"),
 ) -> None:
     """Open an interactive 3D viewer of a scene, an episode or a run's viewpoints (viser)."""
     from think3d.viz.viewer import Think3DViewer, open_view_inputs
@@ -282,6 +290,8 @@ def view(
         title=inputs.title,
         heatmap=inputs.heatmap,
         tool_results=inputs.tool_results,
+        agent_settings=_agent_settings(model, timeout=120.0, backend=None) if model else None,
+        out=out,
     )
     output.print(
         f"think3d viewer on [bold]{viewer.url}[/] ({inputs.scene.num_points:,} points, ready in "
