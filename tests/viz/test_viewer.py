@@ -325,8 +325,17 @@ def test_view_opens_images_reconstructed_through_the_cache(tmp_path, monkeypatch
     stages.clear()
     again = reconstructed_view_inputs(images, backend, progress=stages.append)  # the cache
     assert np.array_equal(again.scene.points, first.scene.points)
-    viewer = Think3DViewer(again.scene, port=free_port(), images=again.images)
+    # The page serves before the scene exists and says how the reconstruction goes.
+    from think3d.viz.viewer import progress_server
+
+    page = progress_server("127.0.0.1", free_port())
+    page.update("da3: forward")
+    assert page.line.content == "**think3d**: reconstructing the scene: da3: forward ..."
+    page.update("done")
+    server = page.server
+    viewer = Think3DViewer(again.scene, images=again.images, server=server)
     try:
+        assert viewer.server is server
         assert np.array_equal(viewer.input_image(2).shape[:2], (60, 80))  # the photo itself
     finally:
         viewer.stop()

@@ -262,23 +262,36 @@ def view(
     started = time.perf_counter()
     scene_path = paths[0] if paths and len(paths) == 1 and paths[0].suffix == ".npz" else None
     if video is not None or (paths and scene_path is None):
-        # Images (or a video): reconstructed through the cache, progress in the terminal.
+        # Images (or a video): reconstructed through the cache.
         from think3d.images import load_inputs
         from think3d.recon import create_backend
-        from think3d.viz.viewer import reconstructed_view_inputs
+        from think3d.viz.viewer import progress_server, reconstructed_view_inputs
 
         _check_inputs(paths, video)
+        # The page is up before the reconstruction: it says how it goes, as the terminal does.
+        page = progress_server(host, port)
+        server = page.server
+        output.print(
+            f"think3d viewer on [bold]http://{host}:{server.get_port()}[/] (reconstructing)"
+        )
         with console.status("loading images") as status:
             images = load_inputs(paths or [], video, frames)
             options = _backend_options(backend, weights, device, preset)
-            status.update(f"{options.name}: preparing")
+
+            def progress(stage: str) -> None:
+                status.update(f"{options.name}: {stage}")
+                page.update(f"{options.name}: {stage}")
+
+            progress("preparing")
             inputs = reconstructed_view_inputs(
                 images,
                 create_backend(options),
-                progress=lambda stage: status.update(f"{options.name}: {stage}"),
+                progress=progress,
                 title=f"{len(images)} images ({options.name})",
             )
+            page.update("done")
     else:
+        server = None
         inputs = open_view_inputs(scene_path, trajectory, run, sample)
     viewer = Think3DViewer(
         inputs.scene,
@@ -292,6 +305,7 @@ def view(
         tool_results=inputs.tool_results,
         agent_settings=_agent_settings(model, timeout=120.0, backend=None) if model else None,
         out=out,
+        server=server,
     )
     output.print(
         f"think3d viewer on [bold]{viewer.url}[/] ({inputs.scene.num_points:,} points, ready in "

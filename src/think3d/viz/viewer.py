@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "INITIAL_VIEW",
+    "ProgressPage",
     "Think3DViewer",
     "ToolPanel",
     "ToolResultView",
@@ -54,6 +55,7 @@ __all__ = [
     "episode_views",
     "initial_camera",
     "open_view_inputs",
+    "progress_server",
     "reconstructed_view_inputs",
     "run_views",
 ]
@@ -409,6 +411,8 @@ class Think3DViewer:
         agent_settings: the agent the panel's "Ask" runs (``--model``; the model field may
             name another); ``None``: only the model field says which.
         out: where asked episodes are saved (one folder each, as ``think3d ask --out``).
+        server: a viser server already serving (:func:`progress_server`: the page showed the
+            reconstruction's progress); ``None``: a new one on ``host``:``port``.
 
     The scene's up is its estimated gravity (:func:`~think3d.geometry.gravity_up`), so the floor
     is down; every new tab opens on :func:`initial_camera` and gets its own :class:`ToolPanel`
@@ -428,12 +432,14 @@ class Think3DViewer:
     tool_results: Sequence[ToolResultView] = ()
     agent_settings: AgentSettings | None = None
     out: Path = Path("runs/view")
+    server: Any = None
     handles: dict[str, Any] = field(default_factory=dict)
     panels: dict[int, ToolPanel] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         viser = _viser()
-        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        if self.server is None:  # else one already serving (a reconstruction's progress)
+            self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         self.size = max(float(self.scene.radius) * 0.08, 1e-3)
         self.server.scene.set_up_direction(tuple(float(v) for v in gravity_up(self.scene)))
         self.initial = initial_camera(self.scene, self.tool, self.render_size)
@@ -624,6 +630,29 @@ class ViewInputs:
     title: str = "think3d"
     heatmap: np.ndarray | None = None
     tool_results: list[ToolResultView] = field(default_factory=list)
+
+
+@dataclass
+class ProgressPage:
+    """A viser server that already serves a page saying how a reconstruction goes; hand its
+    ``server`` to :class:`Think3DViewer` once the scene is made."""
+
+    server: Any
+    line: Any
+
+    def update(self, stage: str) -> None:
+        """Say the stage (``"done"``: the line goes, the scene comes)."""
+        if stage == "done":
+            self.line.remove()
+        else:
+            self.line.content = f"**think3d**: reconstructing the scene: {stage} ..."
+
+
+def progress_server(host: str, port: int) -> ProgressPage:
+    """The page of a reconstruction in progress on ``host``:``port``."""
+    viser = _viser()
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    return ProgressPage(server, server.gui.add_markdown("**think3d**: reconstructing the scene"))
 
 
 def reconstructed_view_inputs(
