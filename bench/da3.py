@@ -7,6 +7,15 @@ forward, then the median of ``--repeats`` timed forwards. 280 x 504 is the DA3 i
 frame (longer side 504). The ratio column is Pi3's seconds / the model's, measured in this run;
 ``--bf16`` also times each backend's bf16 mode (DA3: autocast; Pi3: its trunk in bf16) and its
 largest difference to fp32 (depth for DA3, points for Pi3), relative to the largest value.
+
+``--official`` times the official package instead, beside ours, in the same run:
+``depth-anything-3==0.1.1`` installed ``--no-deps`` (it pins an old numpy) with the few
+packages its network imports, into ``.bench-envs/da3-official`` (created on the first run).
+The official network is built from its own preset config with seeded random weights, saved as
+a checkpoint in the released layout, and our :func:`~think3d.recon.da3.weights.load_da3`
+loads that same file strictly; both get the same input. Printed per case and precision: both
+forwards' seconds (median of ``--repeats``, each in its own process), their ratio (ours /
+official) and the largest difference of depth, relative to the largest depth.
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 CASE = r"""
 import json, resource, sys, time
@@ -89,6 +99,124 @@ def run(model: str, case: tuple[int, int, int], threads: int, repeats: int, bf16
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
+OFFICIAL_ENV = Path(__file__).resolve().parents[1] / ".bench-envs" / "da3-official"
+OFFICIAL_PACKAGES = [
+    ["torch==2.13.0"],
+    ["--no-deps", "depth-anything-3==0.1.1"],
+    ["numpy", "einops", "safetensors", "huggingface_hub", "omegaconf", "addict", "pillow",
+     "opencv-python-headless"],
+]  # fmt: skip
+
+# Runs in the official environment: build, seed, save the checkpoint, time, save depth.
+OFFICIAL = r"""
+import json, sys, time, warnings
+warnings.filterwarnings("ignore")
+import torch
+from safetensors.torch import save_file
+from depth_anything_3.cfg import create_object, load_config
+from depth_anything_3.registry import MODEL_REGISTRY
+preset, folder, precision = sys.argv[1], sys.argv[2], sys.argv[5]
+threads, repeats = int(sys.argv[3]), int(sys.argv[4])
+torch.set_num_threads(threads)
+torch.manual_seed(0)
+net = create_object(load_config(MODEL_REGISTRY[f"da3-{preset}"])).eval()
+generator = torch.Generator().manual_seed(0)
+with torch.no_grad():
+    for tensor in net.state_dict().values():
+        if tensor.is_floating_point():
+            tensor.copy_(torch.randn(tensor.shape, generator=generator) * 0.02)
+# As the released file holds them: a tensor that several modules share, stored once.
+tensors, seen = {}, set()
+for key, value in net.state_dict().items():
+    if value.data_ptr() not in seen:
+        seen.add(value.data_ptr())
+        tensors[f"model.{key}"] = value.contiguous().clone()
+save_file(tensors, f"{folder}/model.safetensors")
+x = torch.load(f"{folder}/input.pt")
+def run():
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
+                                                enabled=precision == "bf16"):
+        return net(x)["depth"].float()
+depth = run()
+times = []
+for _ in range(repeats):
+    start = time.perf_counter(); run(); times.append(time.perf_counter() - start)
+torch.save(depth, f"{folder}/official_depth.pt")
+print(json.dumps({"seconds": sorted(times)[len(times) // 2]}))
+"""
+
+# Runs in the project's environment on the same checkpoint and input.
+OURS = r"""
+import json, sys, time
+import torch
+from think3d.recon.da3.weights import load_da3
+folder, threads, repeats, precision = sys.argv[1], *map(int, sys.argv[2:4]), sys.argv[4]
+torch.set_num_threads(threads)
+net = load_da3(f"{folder}/model.safetensors").eval()
+x = torch.load(f"{folder}/input.pt")
+def run():
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
+                                                enabled=precision == "bf16"):
+        return net(x)["depth"].float()
+depth = run()
+times = []
+for _ in range(repeats):
+    start = time.perf_counter(); run(); times.append(time.perf_counter() - start)
+official = torch.load(f"{folder}/official_depth.pt")
+difference = float((depth - official).abs().max() / official.abs().max())
+print(json.dumps({"seconds": sorted(times)[len(times) // 2], "rel_diff": difference}))
+"""
+
+
+def official_environment() -> Path:
+    python = OFFICIAL_ENV / "bin" / "python"
+    if not python.exists():
+        print(f"creating {OFFICIAL_ENV} (once) ...", flush=True)
+        subprocess.run([sys.executable, "-m", "venv", str(OFFICIAL_ENV)], check=True)
+        for group in OFFICIAL_PACKAGES:
+            subprocess.run([str(python), "-m", "pip", "install", "-q", *group], check=True)
+    return python
+
+
+def official_comparison(args: argparse.Namespace) -> None:
+    import tempfile
+
+    import torch
+
+    python = official_environment()
+    env = dict(os.environ, OMP_NUM_THREADS=str(args.threads), MKL_NUM_THREADS=str(args.threads))
+    cases = [tuple(int(v) for v in case.split("x")) for case in args.cases.split(",")]
+    precisions = ["fp32", "bf16"] if args.bf16 else ["fp32"]
+    print(f"{'views x H x W':>14} {'model':>10} {'prec.':>5} {'official s':>10} {'ours s':>8} "
+          f"{'ours / official':>15} {'max rel. diff (depth)':>22}")  # fmt: skip
+    for preset in [m[4:] for m in args.models.split(",") if m.startswith("da3-")]:
+        for views, height, width in cases:
+            for precision in precisions:
+                with tempfile.TemporaryDirectory() as folder:
+                    generator = torch.Generator().manual_seed(1)
+                    x = torch.randn(1, views, 3, height, width, generator=generator)
+                    torch.save(x, f"{folder}/input.pt")
+                    official = subprocess.run(
+                        [str(python), "-c", OFFICIAL, preset, folder, str(args.threads),
+                         str(args.repeats), precision],
+                        capture_output=True, text=True, env=env, check=True,
+                    )  # fmt: skip
+                    ours = subprocess.run(
+                        [sys.executable, "-c", OURS, folder, str(args.threads),
+                         str(args.repeats), precision],
+                        capture_output=True, text=True, env=env, check=False,
+                    )  # fmt: skip
+                    if ours.returncode != 0:
+                        raise SystemExit(ours.stderr[-3000:])
+                theirs = json.loads(official.stdout.strip().splitlines()[-1])
+                mine = json.loads(ours.stdout.strip().splitlines()[-1])
+                print(
+                    f"{f'{views}x{height}x{width}':>14} {'da3-' + preset:>10} {precision:>5} "
+                    f"{theirs['seconds']:>10.2f} {mine['seconds']:>8.2f} "
+                    f"{mine['seconds'] / theirs['seconds']:>15.2f} {mine['rel_diff']:>22.1e}"
+                )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
@@ -96,7 +224,13 @@ def main() -> None:
     parser.add_argument("--cases", default="2x224x224,8x224x224,2x280x504,8x280x504")
     parser.add_argument("--models", default="da3-small,da3-base,pi3")
     parser.add_argument("--bf16", action="store_true", help="also time bf16 and its difference")
+    parser.add_argument(
+        "--official", action="store_true", help="the official DA3 package beside ours"
+    )
     args = parser.parse_args()
+    if args.official:
+        official_comparison(args)
+        return
     models = args.models.split(",")
     cases = [tuple(int(v) for v in case.split("x")) for case in args.cases.split(",")]
     print(
