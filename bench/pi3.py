@@ -4,9 +4,11 @@ Run: ``.venv/bin/python bench/pi3.py`` (CPU: 2x224² and 4x224², fp32, 2 thread
 ``bench/pi3.py --device cuda --views 8 --height 378 --width 672 --dtype bf16``.
 
 Each case runs in a fresh subprocess so that peak memory (max RSS on the CPU, the CUDA
-allocator's peak on a GPU) belongs to that case alone. The official implementation cannot run
-here (no weights, no network access); the baseline column is its time on this kind of machine
-as recorded in ``shared/reference/pi3.md`` (2x224² 4.9 s, 4x224² 10.3 s, fp32, 2 threads).
+allocator's peak on a GPU) belongs to that case alone. No official time is printed: the
+official Pi3 code is not packaged (it lives only in its GitHub repository, which this
+workplace cannot reach), and a time quoted from elsewhere is not a measurement of this run.
+Its architecture is checked instead against the official state dict
+(``tests/recon/test_pi3_network.py``).
 """
 
 from __future__ import annotations
@@ -16,13 +18,6 @@ import json
 import os
 import subprocess
 import sys
-
-OFFICIAL_CPU_SECONDS = {
-    (2, 224, 224): 4.9,
-    (4, 224, 224): 10.3,
-    (2, 378, 672): 48.0,
-    (4, 378, 672): 120.0,
-}
 
 CASE = r"""
 import json, resource, sys, time
@@ -118,19 +113,14 @@ def main() -> None:
         f"Pi3 forward, full-size network with random weights, {args.device}, {dtype}, "
         f"{args.threads} threads, median of {args.repeats} after a warm-up\n"
     )
-    print(
-        f"{'views':>5} {'size':>9} {'think3d s':>10} {'peak GiB':>9} {'official s':>11} "
-        f"{'ratio':>6}"
-    )
+    print(f"{'views':>5} {'size':>9} {'think3d s':>10} {'peak GiB':>9}")
     params = None
     for count in views:
         result = run_case(count, height, width, args.device, dtype, args.threads, args.repeats)
         params = result["params"]
-        official = OFFICIAL_CPU_SECONDS.get((count, height, width)) if not gpu else None
-        ratio = f"{official / result['seconds']:.2f}x" if official else "-"
         print(
             f"{count:>5} {height:>4}x{width:<4} {result['seconds']:>10.2f} "
-            f"{result['peak_gib']:>9.2f} {official or '-':>11} {ratio:>6}"
+            f"{result['peak_gib']:>9.2f}"
         )
     print(f"\nparameters: {params:,}")
 
