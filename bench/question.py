@@ -5,10 +5,12 @@ backend runs in a fresh process (so start-up is real): 8 images of 504 x 378 px 
 surfaces seen by 8 cameras, written as JPEG files as a user's photos are), a full-size network
 with random weights (the released widths, no checkpoint; a random network reconstructs nonsense,
 but at the real cost), and a scripted model on loopback that renders three times, then answers.
-Stages: start-up (interpreter and imports, measured by the child from its own start), image
-decode, reconstruction, renders (render + JPEG encode), model I/O (the loopback round trips),
-saving (trajectory and page). Target (issue 23): under 10 s on two threads with DA3-SMALL. The
-backends' totals are printed side by side with their ratio, measured in the same run.
+Stages: start-up (interpreter and imports, measured by the child from its own start), the
+network (building it and filling its weights: random here, read from the checkpoint in real
+use), image decode, reconstruction, renders (render + JPEG encode), model I/O (the loopback
+round trips), saving (trajectory and page). Target (issue 23): under 10 s on two threads with
+DA3-SMALL. The backends' totals are printed side by side with their ratio, measured in the
+same run.
 """
 
 from __future__ import annotations
@@ -67,8 +69,10 @@ if backend == "pi3":
     from think3d.recon.pi3.backend import Pi3Reconstructor as Reconstructor
 else:
     from think3d.recon.da3.backend import DA3Reconstructor as Reconstructor
+t_network = time.perf_counter()
 reconstructor = Reconstructor(network=random_network(), weights_id=f"random-{backend}",
                               threads=threads)
+network_seconds = time.perf_counter() - t_network
 paths = sorted(str(p) for p in __import__("pathlib").Path(folder).glob("view_*.jpg"))
 t0 = time.perf_counter()
 images = load_images(paths)
@@ -91,6 +95,7 @@ saving = time.perf_counter() - t1
 s = episode.seconds
 stages = {
     "start-up": startup,
+    "network (weights)": network_seconds,
     "image decode": decode,
     "reconstruction": s.get("reconstruction", 0.0),
     "renders": s.get("render", 0.0) + s.get("encode", 0.0),
