@@ -1,11 +1,14 @@
-"""Renderer benchmark: think3d's numba splatting against a vectorised NumPy z-buffer.
+"""Renderer benchmark: think3d's splatting against its own kernels as they were when issue 23
+was filed (``bench/_kernels_before.py``) and against a vectorised NumPy z-buffer.
 
-Run: ``bash dev.sh bench`` or ``.venv/bin/python bench/render.py [--quick]``.
+Run: ``bash dev.sh bench`` or ``.venv/bin/python bench/render.py [--quick] [--threads 2]``.
 
 Scenes are the demo room's surfaces (ray-cast, so the depth structure is a real room's),
-subsampled to N points. Every case is timed as the median of ≥ 7 runs after a warm-up, on one
-thread, and the NumPy baseline runs in the same process on the same points. The last section
-starts fresh processes to measure the JIT start-up with the numba cache warm and cold.
+subsampled to N points. Every case is timed as the median of ≥ 7 runs after a warm-up, and
+every baseline runs in the same process on the same points, interleaved with ours. The kernel
+pipeline of ``render._render`` and the earlier one must give identical images, depth and
+index (asserted). ``--threads 2`` adds the parallel first pass against one thread. The last
+section starts fresh processes to measure the start-up with the numba cache warm and cold.
 """
 
 from __future__ import annotations
@@ -23,9 +26,11 @@ import tempfile  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from _kernels_before import render_before23  # noqa: E402
 from _timing import median_ms  # noqa: E402
 from think3d import RenderOptions, Scene, encode_image, render_view  # noqa: E402
 from think3d.geometry import make_view  # noqa: E402
+from think3d.render import _first_pass_params, _render  # noqa: E402
 from think3d.scene import Camera  # noqa: E402
 from think3d.synthetic import demo_room  # noqa: E402
 from think3d.threads import limit_threads  # noqa: E402
@@ -82,62 +87,105 @@ def jit_start_up(cold: bool) -> float:
     return float(output.strip().splitlines()[-1])
 
 
+def kernel_pipeline(scene: Scene, camera: Camera, splat: int, near: float) -> tuple:
+    """Ours and the earlier pipeline on the same view: two callables returning
+    ``(image, depth, index)``."""
+    options = RenderOptions(splat=splat)
+    params = _first_pass_params(camera, near)
+
+    def ours() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        result = _render(scene.points_by_axis, scene.packed_colors, camera, options, near, 0.0)
+        return result.image, result.depth, result.index
+
+    def before() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return render_before23(
+            scene.points_by_axis, scene.colors, params, camera.width, camera.height, splat
+        )
+
+    return ours, before
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="skip the 4M-point cases")
     parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument(
+        "--threads", type=int, default=1, help="also time the parallel first pass on N threads"
+    )
     args = parser.parse_args()
     limit_threads(1)
     sizes = [200_000, 1_000_000] + ([] if args.quick else [4_000_000])
     print(
-        "think3d renderer benchmark (1 thread; median of "
-        f"{args.repeats} runs after warm-up; baseline: vectorised NumPy z-buffer)\n"
+        f"think3d renderer benchmark (median of {args.repeats} runs after warm-up; 1 thread "
+        "unless said)\n"
+        "  view: render_view, global + glyphs (make_view, kernels, glyph overlay)\n"
+        "  kernels: render._render now / the same at bbcb95f (bench/_kernels_before.py), "
+        "identical output\n"
     )
     header = (
-        f"{'points':>9} {'size':>9} {'splat':>5} {'view':<16} {'think3d ms':>10} "
-        f"{'numpy ms':>9} {'speed-up':>8}"
+        f"{'points':>9} {'size':>9} {'splat':>5} {'view ms':>8} {'kernels':>8} "
+        f"{'before':>7} {'ratio':>6} {'numpy ms':>9}"
+        + (f" {f'{args.threads} thr':>7} {'speed-up':>8}" if args.threads > 1 else "")
     )
     print(header)
     print("-" * len(header))
+    one_by_one = 0.0
     for n in sizes:
         scene = room_with(n)
         cases = [(512, 1), (512, 3)] + ([(1024, 3)] if n == 1_000_000 else [])
         for size, splat in cases:
+            square = (size, size)
             options = RenderOptions(splat=splat)
-            for label, mode, glyphs in (("global + glyphs", "global", True), ("ego", "ego", False)):
-                square = (size, size)
-                ours = median_ms(
-                    functools.partial(
-                        render_view,
-                        scene,
-                        2,
-                        mode,
-                        45,
-                        30,
-                        square,
-                        render_options=options,
-                        glyphs=glyphs,
-                    ),
-                    args.repeats,
-                )
-                view = make_view(scene, 2, mode, 45, 30, square)
-                near = view.near or 1e-3 * scene.radius
-                baseline = median_ms(
+            view_ms = median_ms(
+                functools.partial(
+                    render_view, scene, 2, "global", 45, 30, square, render_options=options,
+                    glyphs=True,
+                ),
+                args.repeats,
+            )  # fmt: skip
+            view = make_view(scene, 2, "global", 45, 30, square)
+            near = view.near or 1e-3 * scene.radius
+            ours, before = kernel_pipeline(scene, view.camera, splat, near)
+            for mine, theirs in zip(ours(), before(), strict=True):
+                assert np.array_equal(mine, theirs), "the pipelines disagree"
+            ours_ms, before_ms = (median_ms(f, args.repeats) for f in (ours, before))
+            if n == 1_000_000 and size == 512 and splat == 1:
+                one_by_one = view_ms
+            numpy_ms = (
+                median_ms(
                     functools.partial(
                         numpy_zbuffer, scene.points, scene.colors, view.camera, splat, near
                     ),
-                    max(3, args.repeats // 3),
+                    3,
                 )
+                if n <= 1_000_000
+                else float("nan")
+            )
+            line = (
+                f"{n:>9,} {size:>4}x{size:<4} {splat}x{splat:<3} {view_ms:>8.2f} {ours_ms:>8.2f} "
+                f"{before_ms:>7.2f} {ours_ms / before_ms:>6.2f} {numpy_ms:>9.1f}"
+            )
+            if args.threads > 1:
+                limit_threads(args.threads)
+                for mine, theirs in zip(ours(), before(), strict=True):
+                    assert np.array_equal(mine, theirs), "the parallel pass disagrees"
+                parallel_ms = median_ms(ours, args.repeats)
+                limit_threads(1)
+                line += f" {parallel_ms:>7.2f} {ours_ms / parallel_ms:>7.2f}x"
+            print(line)
+            if n == 1_000_000 and size == 512 and splat == 3 and one_by_one:
+                within = "yes" if view_ms <= 1.5 * one_by_one else "NO"
                 print(
-                    f"{n:>9,} {size:>4}x{size:<4} {splat}x{splat:<3} {label:<16} "
-                    f"{ours:>10.2f} {baseline:>9.1f} {baseline / ours:>7.0f}x"
+                    f"{'':>9} targets: 1x1 view {one_by_one:.2f} ms (<= 4 ms: "
+                    f"{'yes' if one_by_one <= 4 else 'NO'}), 3x3 / 1x1 = "
+                    f"{view_ms / one_by_one:.2f} (<= 1.5: {within})"
                 )
     image = render_view(room_with(1_000_000), 2, "global", 45, 30, (512, 512)).image
     print("\nencoding a 512x512 render for a model:")
     for fmt in ("jpeg", "png"):
         ms = median_ms(functools.partial(encode_image, image, fmt), args.repeats)
         print(f"  {fmt:<5} {ms:6.2f} ms  ({len(encode_image(image, fmt)) / 1024:.0f} KiB)")
-    print("\nJIT start-up, first render in a fresh process:")
+    print("\nstart-up, first render in a fresh process:")
     print(f"  numba cache warm: {jit_start_up(cold=False):6.2f} s")
     print(f"  numba cache cold: {jit_start_up(cold=True):6.2f} s")
 

@@ -37,10 +37,14 @@ def first_pass(kernel, scene: Scene, camera: Camera, rows: tuple[int, int],
         [w2c.ravel(), -w2c @ camera.t,
          [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2] - left, camera.K[1, 2] - top, 1e-6]]
     ).astype(np.float32)  # fmt: skip
-    keys = np.full((bottom - top) * (right - left) + 1, _kernels.EMPTY_KEY, dtype=np.int64)
     xs, ys, zs = scene.points_by_axis
-    kernel(xs, ys, zs, params, right - left, bottom - top, keys)
-    return keys[:-1]
+    if kernel is zbuffer_centers_before:  # keys with a scratch slot past the window
+        keys = np.full((bottom - top) * (right - left) + 1, _kernels.EMPTY_KEY, dtype=np.int64)
+        kernel(xs, ys, zs, params, right - left, bottom - top, keys)
+        return keys[:-1]
+    keys = np.full((bottom - top) * (right - left), _kernels.EMPTY_KEY, dtype=np.int64)
+    kernel(xs, ys, zs, params, right - left, bottom - top, 0, keys)
+    return keys
 
 
 def main() -> None:

@@ -50,6 +50,43 @@ def test_kernel_matches_reference_pixel_for_pixel(seed: int, splat: int, point_s
     np.testing.assert_array_equal(result.image, image)
 
 
+@pytest.mark.parametrize("threads", [2, 3])
+@pytest.mark.parametrize(("splat", "point_size"), [(1, 0.0), (3, 0.0), (2, 0.2)])
+def test_parallel_render_is_identical_to_the_reference(monkeypatch, threads, splat, point_size):
+    """The threaded path (shares of the cloud, merged keys, filter and resolve by rows) gives
+    the serial result exactly, ties across shares included."""
+    from think3d import render
+
+    monkeypatch.setattr(render, "_POINTS_PER_THREAD", 100)
+    monkeypatch.setattr(render, "current_threads", lambda: threads)
+    points, colors = random_cloud(3000, 7)
+    # Copies of the first points at the end: every tie spans two shares, and the copy (the
+    # higher index, in a later share) must lose.
+    points[-500:] = points[:500]
+    camera = camera_at_origin(71, 53)
+    options = RenderOptions(splat=splat, point_size=point_size or None, max_splat=7)
+    result = render_points(points, colors, camera, render_options=options)
+    image, index = reference_render(
+        points, colors, camera, splat=splat, point_size=point_size, max_splat=7
+    )
+    assert render._shares(len(points), threads) == threads
+    np.testing.assert_array_equal(result.index, index)
+    np.testing.assert_array_equal(result.image, image)
+    assert not np.isin(result.index, np.arange(2500, 3000)).any()
+
+
+def test_equal_depths_go_to_the_lower_index():
+    """The tie rule: of points at exactly the same depth in one pixel, the lowest index is
+    drawn, whatever the order they come in."""
+    camera = camera_at_origin()
+    points = np.array([[0.0, 0.0, 3.0]] * 4, dtype=np.float32)
+    colors = np.array([[10, 0, 0], [20, 0, 0], [30, 0, 0], [40, 0, 0]], dtype=np.uint8)
+    center = (camera.height // 2, camera.width // 2)
+    assert render_points(points, colors, camera).index[center] == 0
+    shuffled = render_points(points[::-1].copy(), colors[::-1].copy(), camera)
+    assert shuffled.index[center] == 0 and tuple(shuffled.image[center]) == (40, 0, 0)
+
+
 def test_near_point_occludes_far_point_regardless_of_order():
     camera = camera_at_origin()
     near = [0.0, 0.0, 2.0]

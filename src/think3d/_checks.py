@@ -38,14 +38,18 @@ def check_array(
         InvalidInputError: naming ``name``, the expected and the actual shape.
     """
     array = np.asarray(value)
-    expected = "(" + ", ".join(str(d) for d in shape) + ")"
+
+    def wrong_shape() -> InvalidInputError:
+        expected = "(" + ", ".join(str(d) for d in shape) + ")"
+        return error(f"{name}: expected shape {expected}, got {tuple(array.shape)}")
+
     if array.ndim != len(shape):
-        raise error(f"{name}: expected shape {expected}, got {tuple(array.shape)}")
+        raise wrong_shape()
     bound = dims if dims is not None else {}
     for axis, (want, got) in enumerate(zip(shape, array.shape, strict=True)):
         if isinstance(want, int):
             if want != got:
-                raise error(f"{name}: expected shape {expected}, got {tuple(array.shape)}")
+                raise wrong_shape()
             continue
         if want in bound and bound[want] != got:
             raise error(

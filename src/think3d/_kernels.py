@@ -30,27 +30,24 @@ import numpy as np
 EMPTY_KEY = np.int64(np.iinfo(np.int64).max)
 _CHUNK = 4096
 _INDEX_MASK = np.int64(0xFFFFFFFF)
+_INF_BITS = np.int32(0x7F800000)  # float32 +inf: the depth of an empty pixel
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def zbuffer_centers(
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _project_chunk(
     xs: np.ndarray,
     ys: np.ndarray,
     zs: np.ndarray,
     params: np.ndarray,
     width: int,
     height: int,
-    keys: np.ndarray,
+    pixels: np.ndarray,
+    depths: np.ndarray,
 ) -> None:
-    """Pass 1: smallest key per center pixel.
+    """Center pixel (``row * width + col``, -1 when culled) and depth of each point of a chunk.
 
-    Args:
-        xs, ys, zs: world coordinates, ``(N,)`` float32 each.
-        params: ``(17,)`` float32: world-to-camera rotation (row-major, 9), translation (3),
-            fx, fy, cx, cy, near.
-        keys: ``(height * width + 1,)`` int64 filled with ``EMPTY_KEY``; the last slot is
-            scratch for culled points.
-    """
+    A loop of its own over slices, without branches: that is what LLVM vectorises (fused with
+    the scatter below in one loop body, it was not, and projection took twice the time)."""
     r00, r01, r02 = params[0], params[1], params[2]
     r10, r11, r12 = params[3], params[4], params[5]
     r20, r21, r22 = params[6], params[7], params[8]
@@ -61,67 +58,106 @@ def zbuffer_centers(
     one = np.float32(1.0)
     u_max = np.float32(width - 0.5)
     v_max = np.float32(height - 0.5)
-    scratch = np.int32(height * width)
+    culled = np.int32(-1)
     row_stride = np.int32(width)
+    for j in range(xs.shape[0]):
+        px = xs[j]
+        py = ys[j]
+        pz = zs[j]
+        z = r20 * px + r21 * py + r22 * pz + t2
+        inv_z = one / z
+        u = fx * (r00 * px + r01 * py + r02 * pz + t0) * inv_z + cx
+        v = fy * (r10 * px + r11 * py + r12 * pz + t1) * inv_z + cy
+        # NaN fails every comparison and is culled.
+        keep = (z > near) & (u >= low) & (u < u_max) & (v >= low) & (v < v_max)
+        col = np.int32(min(max(u + half, np.float32(0.0)), u_max))
+        row = np.int32(min(max(v + half, np.float32(0.0)), v_max))
+        pixels[j] = row * row_stride + col if keep else culled
+        depths[j] = z
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def zbuffer_centers(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    zs: np.ndarray,
+    params: np.ndarray,
+    width: int,
+    height: int,
+    first_index: int,
+    keys: np.ndarray,
+) -> None:
+    """Pass 1: smallest key per center pixel.
+
+    Args:
+        xs, ys, zs: world coordinates, ``(N,)`` float32 each.
+        params: ``(17,)`` float32: world-to-camera rotation (row-major, 9), translation (3),
+            fx, fy, cx, cy, near.
+        first_index: the index of ``xs[0]`` in the cloud (a thread's share starts there).
+        keys: ``(height * width,)`` int64, filled with ``EMPTY_KEY`` or holding earlier keys.
+    """
     pixels = np.empty(_CHUNK, np.int32)
     depths = np.empty(_CHUNK, np.float32)
     depth_bits = depths.view(np.int32)
     n = xs.shape[0]
     for start in range(0, n, _CHUNK):
-        m = min(_CHUNK, n - start)
-        # Branch-free so that LLVM vectorises it; NaN fails every comparison and is culled.
-        for j in range(m):
-            px = xs[start + j]
-            py = ys[start + j]
-            pz = zs[start + j]
-            z = r20 * px + r21 * py + r22 * pz + t2
-            inv_z = one / z
-            u = fx * (r00 * px + r01 * py + r02 * pz + t0) * inv_z + cx
-            v = fy * (r10 * px + r11 * py + r12 * pz + t1) * inv_z + cy
-            keep = (z > near) & (u >= low) & (u < u_max) & (v >= low) & (v < v_max)
-            col = np.int32(min(max(u + half, np.float32(0.0)), u_max))
-            row = np.int32(min(max(v + half, np.float32(0.0)), v_max))
-            pixels[j] = row * row_stride + col if keep else scratch
-            depths[j] = z
+        stop = min(start + _CHUNK, n)
+        m = stop - start
+        _project_chunk(
+            xs[start:stop], ys[start:stop], zs[start:stop], params, width, height,
+            pixels[:m], depths[:m],
+        )  # fmt: skip
         # An unconditional min-store: consecutive points often share a pixel, and a branch on
         # "is it nearer" would be mispredicted about half the time. Culled points are skipped
-        # (a branch that is predictable: a render keeps most points, a window culls most; all
-        # of them storing to the one scratch slot would chain every store on the last).
+        # (a predictable branch: a render keeps most points, a window culls most).
+        offset = np.int64(first_index + start)
         for j in range(m):
             p = pixels[j]
-            if p != scratch:
-                key = (np.int64(depth_bits[j]) << 32) | np.int64(start + j)
+            if p >= 0:
+                key = (np.int64(depth_bits[j]) << 32) | (offset + j)
                 keys[p] = min(key, keys[p])
 
 
 @numba.njit(cache=True, nogil=True)
-def min_filter(keys: np.ndarray, out: np.ndarray, side: int, scratch: np.ndarray) -> None:
-    """Pass 2: ``out`` = minimum of ``keys`` (H, W) over the splat square of ``side``.
+def min_filter_rows(
+    keys: np.ndarray, scratch: np.ndarray, side: int, first_row: int, stop_row: int
+) -> None:
+    """Pass 2a, rows ``first_row:stop_row``: ``scratch`` = minimum of ``keys`` (H, W) along
+    each row over the splat's extent.
 
     A point at pixel p covers ``p + [-(side // 2), side - 1 - side // 2]`` per axis, so pixel q
-    takes the minimum over ``q - hi .. q - lo``. Rows first into ``scratch``, then columns.
+    takes the minimum over ``q - hi .. q - lo``; a square splat is this pass, then 2b.
     """
-    height, width = keys.shape
+    width = keys.shape[1]
     lo = -(side // 2)
     hi = side - 1 - side // 2
-    for r in range(height):
+    # One shifted minimum per offset, over the columns where it stays inside the row: inner
+    # loops without bounds tests or branches, which LLVM vectorises.
+    for r in range(first_row, stop_row):
         for c in range(width):
-            best = EMPTY_KEY
-            for d in range(-hi, -lo + 1):
-                cc = c + d
-                if 0 <= cc < width and keys[r, cc] < best:
-                    best = keys[r, cc]
-            scratch[r, c] = best
-    for r in range(height):
+            scratch[r, c] = EMPTY_KEY
+        for d in range(-hi, -lo + 1):
+            for c in range(max(0, -d), min(width, width - d)):
+                scratch[r, c] = min(scratch[r, c], keys[r, c + d])
+
+
+@numba.njit(cache=True, nogil=True)
+def min_filter_columns(
+    scratch: np.ndarray, out: np.ndarray, side: int, first_row: int, stop_row: int
+) -> None:
+    """Pass 2b, output rows ``first_row:stop_row``: ``out`` = minimum of ``scratch`` (all of
+    pass 2a's rows) along each column over the splat's extent."""
+    height, width = scratch.shape
+    lo = -(side // 2)
+    hi = side - 1 - side // 2
+    for r in range(first_row, stop_row):
         for c in range(width):
             out[r, c] = EMPTY_KEY
         for d in range(-hi, -lo + 1):
             rr = r + d
             if 0 <= rr < height:
                 for c in range(width):
-                    value = scratch[rr, c]
-                    if value < out[r, c]:
-                        out[r, c] = value
+                    out[r, c] = min(out[r, c], scratch[rr, c])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -158,38 +194,41 @@ def stamp_larger(
 def resolve(
     keys: np.ndarray,
     colors: np.ndarray,
-    background: np.ndarray,
+    background: np.uint32,
     image: np.ndarray,
     depth: np.ndarray,
     index: np.ndarray,
 ) -> None:
-    """Pass 4: keys (H, W) to ``image`` (H, W, 3) uint8, ``depth`` float32, ``index`` int32.
+    """Pass 4: keys ``(P,)`` to ``image`` ``(P, 3)`` uint8, ``depth`` float32, ``index`` int32
+    (``P`` pixels, any shape flattened).
 
-    A surface color equal to the background is moved by one level, so that background pixels
-    are exactly the empty ones and cannot be mistaken for a surface.
+    ``colors`` are packed ``(N,)`` uint32 ``r | g << 8 | b << 16`` (``scene.pack_rgb``), one
+    load per pixel where a gather of three bytes from a cold array cost a third more. A surface
+    color equal to the background is moved by one level in red, so that background pixels are
+    exactly the empty ones and cannot be mistaken for a surface.
     """
-    height, width = keys.shape
     depth_bits = depth.view(np.int32)
-    b0, b1, b2 = background[0], background[1], background[2]
-    for row in range(height):
-        for col in range(width):
-            key = keys[row, col]
-            if key == EMPTY_KEY:
-                image[row, col, 0] = b0
-                image[row, col, 1] = b1
-                image[row, col, 2] = b2
-                depth[row, col] = np.inf
-                index[row, col] = -1
-                continue
-            i = np.int32(key & _INDEX_MASK)
-            index[row, col] = i
-            depth_bits[row, col] = np.int32(key >> 32)
-            c0, c1, c2 = colors[i, 0], colors[i, 1], colors[i, 2]
-            if c0 == b0 and c1 == b1 and c2 == b2:
-                c0 = c0 + 1 if c0 < 255 else c0 - 1
-            image[row, col, 0] = c0
-            image[row, col, 1] = c1
-            image[row, col, 2] = c2
+    # Depth and index first, without branches (vectorised); then the color gather.
+    for p in range(keys.shape[0]):
+        key = keys[p]
+        empty = key == EMPTY_KEY
+        index[p] = np.int32(-1) if empty else np.int32(key & _INDEX_MASK)
+        depth_bits[p] = _INF_BITS if empty else np.int32(key >> 32)
+    red = background & np.uint32(0xFF)
+    moved = (background & np.uint32(0xFFFF00)) | (
+        red + np.uint32(1) if red < 255 else red - np.uint32(1)
+    )
+    for p in range(keys.shape[0]):
+        i = index[p]
+        if i < 0:
+            color = background
+        else:
+            color = colors[i]
+            if color == background:
+                color = moved
+        image[p, 0] = color & np.uint32(0xFF)
+        image[p, 1] = (color >> np.uint32(8)) & np.uint32(0xFF)
+        image[p, 2] = (color >> np.uint32(16)) & np.uint32(0xFF)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -246,3 +285,17 @@ def draw_segment(
                     image[r, c, 0] = color[0]
                     image[r, c, 1] = color[1]
                     image[r, c, 2] = color[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def draw_segments(
+    image: np.ndarray, segments: np.ndarray, colors: np.ndarray, thicknesses: np.ndarray
+) -> None:
+    """``draw_segment`` for each row of ``segments`` ``(E, 4)`` (x0, y0, x1, y1), in order,
+    with ``colors`` ``(E, 3)`` uint8 and ``thicknesses`` ``(E,)``: one call for a frame's
+    glyphs (a kernel call from Python costs about as much as drawing a short line)."""
+    for e in range(segments.shape[0]):
+        draw_segment(
+            image, segments[e, 0], segments[e, 1], segments[e, 2], segments[e, 3], colors[e],
+            thicknesses[e],
+        )  # fmt: skip

@@ -21,7 +21,9 @@ from __future__ import annotations
 import functools
 import math
 import threading
-from collections.abc import Sequence
+import weakref
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,7 +33,8 @@ from think3d import _kernels
 from think3d._checks import check_array
 from think3d.errors import InvalidInputError
 from think3d.geometry import ViewMode, ViewOptions, make_view
-from think3d.scene import Camera, Scene
+from think3d.scene import Camera, Scene, pack_rgb
+from think3d.threads import current_threads
 
 __all__ = [
     "GlyphLabel",
@@ -179,7 +182,7 @@ def render_points(
     near = options.near if options.near is not None else 1e-6
     return _render(
         np.ascontiguousarray(points_world.T, dtype=np.float32),
-        np.ascontiguousarray(colors),
+        pack_rgb(colors),
         camera,
         options,
         near,
@@ -191,17 +194,124 @@ _workspaces = threading.local()
 
 
 def _workspace(height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Key buffers reused between renders of one size in one thread.
+    """Key buffers reused between renders of one size in one thread: the center keys, the
+    splatted keys and the filter's scratch, ``(height, width)`` int64 each.
 
     Fresh multi-megabyte arrays cost page faults on every render (about a millisecond at
     512²); results never alias these buffers.
     """
     cached = getattr(_workspaces, "buffers", None)
-    if cached is None or cached[1].shape != (height, width):
-        keys = np.empty(height * width + 1, dtype=np.int64)
-        cached = (keys, np.empty((height, width), np.int64), np.empty((height, width), np.int64))
+    if cached is None or cached[0].shape != (height, width):
+        cached = tuple(np.empty((height, width), np.int64) for _ in range(3))
         _workspaces.buffers = cached
     return cached
+
+
+def _first_pass_params(camera: Camera, near: float, left: int = 0, top: int = 0) -> np.ndarray:
+    """The first pass's 17 float32 scalars (world-to-camera rotation and translation, fx, fy,
+    cx, cy, near), read from registers instead of three arrays per point; ``left``/``top``
+    move the principal point to a window's corner."""
+    w2c_rotation = camera.R.T
+    return np.concatenate(
+        [
+            w2c_rotation.ravel(),
+            -w2c_rotation @ camera.t,
+            [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2] - left, camera.K[1, 2] - top, near],
+        ]
+    ).astype(np.float32)
+
+
+# Below this many points per extra thread, handing work to a thread costs more than it saves.
+_POINTS_PER_THREAD = 500_000
+_pool_lock = threading.Lock()
+_pool: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def _thread_pool(workers: int) -> ThreadPoolExecutor:
+    """A process-wide pool of ``workers`` threads (replaced when the count changes)."""
+    global _pool
+    with _pool_lock:
+        if _pool is None or _pool[0] != workers:
+            if _pool is not None:
+                _pool[1].shutdown(wait=False)
+            _pool = (workers, ThreadPoolExecutor(workers, thread_name_prefix="think3d-render"))
+        return _pool[1]
+
+
+def _in_parallel(tasks: Sequence[Callable[[], None]]) -> None:
+    """Run ``tasks`` at once: the first on this thread, the others on the pool's threads (the
+    kernels release the GIL). Returns when all are done; the first error is raised."""
+    if len(tasks) == 1:
+        tasks[0]()
+        return
+    futures = [_thread_pool(len(tasks) - 1).submit(task) for task in tasks[1:]]
+    try:
+        tasks[0]()
+    finally:
+        for future in futures:
+            future.result()
+
+
+def _split(count: int, shares: int) -> list[tuple[int, int]]:
+    """``range(count)`` cut into ``shares`` contiguous ``(start, stop)`` parts of equal size."""
+    bounds = np.linspace(0, count, shares + 1).astype(int)
+    return [(int(bounds[k]), int(bounds[k + 1])) for k in range(shares)]
+
+
+def _center_keys(
+    points_by_axis: np.ndarray, params: np.ndarray, keys: np.ndarray, shares: int
+) -> None:
+    """Pass 1 into ``keys`` (``(height, width)`` int64). With ``shares`` > 1, contiguous shares
+    of the cloud go to threads with key buffers of their own, merged by an element-wise
+    minimum (split by rows between the threads too). A key holds the global point index, so
+    the merge keeps the serial rule exactly (nearest, then lower index): the result does not
+    depend on the number of threads."""
+    height, width = keys.shape
+    xs, ys, zs = points_by_axis
+    buffers = [keys.reshape(-1), *_extra_keys(height, width, shares - 1)]
+    points = _split(xs.shape[0], shares)
+
+    def first_pass(k: int) -> Callable[[], None]:
+        lo, hi = points[k]
+        out = buffers[k]
+
+        def run() -> None:
+            out.fill(_kernels.EMPTY_KEY)
+            _kernels.zbuffer_centers(
+                xs[lo:hi], ys[lo:hi], zs[lo:hi], params, width, height, lo, out
+            )
+
+        return run
+
+    if shares == 1:
+        first_pass(0)()
+        return
+    _in_parallel([first_pass(k) for k in range(shares)])
+    pixels = _split(height * width, shares)
+
+    def merge(lo: int, hi: int) -> Callable[[], None]:
+        def run() -> None:
+            for other in buffers[1:]:
+                np.minimum(buffers[0][lo:hi], other[lo:hi], out=buffers[0][lo:hi])
+
+        return run
+
+    _in_parallel([merge(lo, hi) for lo, hi in pixels])
+
+
+def _extra_keys(height: int, width: int, count: int) -> list[np.ndarray]:
+    """``count`` flat key buffers for the parallel first pass, reused like the workspace."""
+    cached = getattr(_workspaces, "extra", [])
+    if len(cached) < count or (cached and cached[0].shape != (height * width,)):
+        cached = [np.empty(height * width, np.int64) for _ in range(count)]
+        _workspaces.extra = cached
+    return cached[:count]
+
+
+def _shares(points: int, threads: int) -> int:
+    """How many threads a render of ``points`` points uses: at most ``threads``, and one per
+    ``_POINTS_PER_THREAD`` points (below that, handing work to a thread costs what it saves)."""
+    return max(1, min(threads, points // _POINTS_PER_THREAD))
 
 
 def index_window(
@@ -221,54 +331,42 @@ def index_window(
     left, right = columns
     if not (0 <= top < bottom <= camera.height and 0 <= left < right <= camera.width):
         raise InvalidInputError(f"window rows {rows}, columns {columns}: outside the image")
-    height, width = bottom - top, right - left
-    w2c_rotation = camera.R.T
-    params = np.concatenate(
-        [
-            w2c_rotation.ravel(),
-            -w2c_rotation @ camera.t,
-            [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2] - left, camera.K[1, 2] - top, near],
-        ]
-    ).astype(np.float32)
-    keys = np.full(height * width + 1, _kernels.EMPTY_KEY, dtype=np.int64)
-    xs, ys, zs = points_by_axis
-    _kernels.zbuffer_centers(xs, ys, zs, params, width, height, keys)
-    centers = keys[:-1].reshape(height, width)
-    index = (centers & np.int64(0xFFFFFFFF)).astype(np.int32)
-    index[centers == _kernels.EMPTY_KEY] = -1
+    keys = np.empty((bottom - top, right - left), dtype=np.int64)
+    _center_keys(points_by_axis, _first_pass_params(camera, near, left, top), keys, 1)
+    index = (keys & np.int64(0xFFFFFFFF)).astype(np.int32)
+    index[keys == _kernels.EMPTY_KEY] = -1
     return index
 
 
 def _render(
     points_by_axis: np.ndarray,
-    colors: np.ndarray,
+    packed_colors: np.ndarray,
     camera: Camera,
     options: RenderOptions,
     near: float,
     point_size: float,
 ) -> RenderResult:
-    """Run the kernels; ``points_by_axis`` is ``(3, N)`` float32 C-contiguous (x, y, z rows)."""
+    """Run the kernels; ``points_by_axis`` is ``(3, N)`` float32 C-contiguous (x, y, z rows),
+    ``packed_colors`` ``(N,)`` uint32 (:func:`~think3d.scene.pack_rgb`)."""
     height, width = camera.height, camera.width
-    w2c_rotation = camera.R.T
-    # One float32 vector (world-to-camera rotation and translation, fx, fy, cx, cy, near):
-    # the kernel reads 17 scalars from registers instead of three arrays per point.
-    params = np.concatenate(
-        [
-            w2c_rotation.ravel(),
-            -w2c_rotation @ camera.t,
-            [camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2], near],
-        ]
-    ).astype(np.float32)
-    keys, splatted, scratch = _workspace(height, width)
-    # One slot past the image: projection writes off-image points there instead of branching.
-    keys.fill(_kernels.EMPTY_KEY)
-    xs, ys, zs = points_by_axis
-    _kernels.zbuffer_centers(xs, ys, zs, params, width, height, keys)
-    centers = keys[:-1].reshape(height, width)
-    if options.splat == 1:  # a 1x1 filter is a copy; skip the kernel call
-        splatted[:] = centers
+    centers, splatted, scratch = _workspace(height, width)
+    shares = _shares(points_by_axis.shape[1], current_threads())
+    _center_keys(points_by_axis, _first_pass_params(camera, near), centers, shares)
+    rows = _split(height, shares)
+    if options.splat == 1:  # a 1x1 filter is the identity
+        if point_size > 0.0:
+            splatted[:] = centers
+        else:
+            splatted = centers
     else:
-        _kernels.min_filter(centers, splatted, int(options.splat), scratch)
+        side = int(options.splat)
+        _in_parallel(
+            [functools.partial(_kernels.min_filter_rows, centers, scratch, side, *r) for r in rows]
+        )
+        _in_parallel(
+            [functools.partial(_kernels.min_filter_columns, scratch, splatted, side, *r)
+             for r in rows]
+        )  # fmt: skip
     if point_size > 0.0:
         # A point of world size s at depth z covers f·s/z pixels; the kernel compares depths
         # against f·s/side, so it needs f·s only (no division per pixel).
@@ -276,11 +374,22 @@ def _render(
         _kernels.stamp_larger(
             centers, splatted, int(options.splat), size_focal, int(options.max_splat)
         )
-    image = np.empty((height, width, 3), dtype=np.uint8)
-    depth = np.empty((height, width), dtype=np.float32)
-    index = np.empty((height, width), dtype=np.int32)
-    background = np.asarray(options.background, dtype=np.uint8)
-    _kernels.resolve(splatted, colors, background, image, depth, index)
+    # One allocation for the three outputs: separate multi-megabyte arrays each come fresh from
+    # the OS and cost a page fault per 4 KiB on first write (~0.9 ms at 512², more than the
+    # resolve itself), while one block of their total size is recycled by the allocator.
+    pixels = height * width
+    block = np.empty(pixels * 11, dtype=np.uint8)
+    depth = block[: 4 * pixels].view(np.float32).reshape(height, width)
+    index = block[4 * pixels : 8 * pixels].view(np.int32).reshape(height, width)
+    image = block[8 * pixels :].reshape(height, width, 3)
+    background = pack_rgb(np.asarray([options.background]))[0]
+    keys, image_flat = splatted.reshape(-1), image.reshape(-1, 3)
+    depth_flat, index_flat = depth.reshape(-1), index.reshape(-1)
+    _in_parallel(
+        [functools.partial(_kernels.resolve, keys[lo:hi], packed_colors, background,
+                           image_flat[lo:hi], depth_flat[lo:hi], index_flat[lo:hi])
+         for lo, hi in _split(height * width, shares)]
+    )  # fmt: skip
     return RenderResult(image=image, depth=depth, index=index, camera=camera)
 
 
@@ -327,7 +436,7 @@ def render_view(
         point_size = _AUTO_POINT_SIZE * scene.point_spacing
     result = _render(
         scene.points_by_axis,
-        scene.colors,
+        scene.packed_colors,
         render_camera,
         options,
         near,
@@ -361,7 +470,6 @@ def draw_camera_glyphs(
         The labels drawn; a camera whose center is behind ``camera`` or outside the image gets
         its visible frustum edges but no label.
     """
-    depth = 0.15 * scene.radius
     near = 1e-3 * scene.radius
     long_side = max(camera.width, camera.height)
     # Sizes relative to the image, with floors: after a VLM's resize to ~448 px a 1-px line
@@ -372,21 +480,26 @@ def draw_camera_glyphs(
     numbers = [n for n in range(1, scene.num_cameras + 1) if n != anchor]
     if anchor is not None and 1 <= anchor <= scene.num_cameras:
         numbers.append(anchor)
+    # All edges of all frustums are projected at once and drawn by one kernel call: per-edge
+    # NumPy and kernel calls cost more than the whole point render at 1M points.
+    starts, ends = _frustum_edges(scene)
+    segments, visible = _clip_segments(camera, starts.reshape(-1, 3), ends.reshape(-1, 3), near)
+    edges_per_camera = starts.shape[1]
+    order = np.concatenate(
+        [np.arange(edges_per_camera) + (number - 1) * edges_per_camera for number in numbers]
+    )
+    order = order[visible[order]]
+    is_anchor_edge = order // edges_per_camera == (anchor - 1 if anchor is not None else -1)
+    colors = np.where(is_anchor_edge[:, None], _ANCHOR_COLOR, _CAMERA_COLOR).astype(np.uint8)
+    _kernels.draw_segments(
+        image, segments[order], colors, thickness + is_anchor_edge.astype(np.int64)
+    )
+    apex_uv, apex_z = camera.project(starts[:, 0])
     apexes: dict[int, tuple[float, float]] = {}
     for number in numbers:
-        is_anchor = number == anchor
-        color = np.asarray(_ANCHOR_COLOR if is_anchor else _CAMERA_COLOR, dtype=np.uint8)
-        apex, corners = _frustum_world(scene.cameras[number - 1], depth)
-        for start, end in _frustum_edges(apex, corners):
-            segment = _clip_to_camera(camera, start, end, near)
-            if segment is not None:
-                (x0, y0), (x1, y1) = segment
-                _kernels.draw_segment(
-                    image, x0, y0, x1, y1, color, thickness + (1 if is_anchor else 0)
-                )
-        (u, v), z = (value[0] for value in camera.project(apex[None]))
+        (u, v), z = apex_uv[number - 1], apex_z[number - 1]
         if z > near and -0.5 <= u < camera.width - 0.5 and -0.5 <= v < camera.height - 0.5:
-            apexes[number] = (u, v)
+            apexes[number] = (float(u), float(v))
     labels: list[GlyphLabel] = []
     for number in reversed(numbers):
         if number in apexes:
@@ -414,8 +527,9 @@ def draw_text_box(
     pad = _box_pad(font_size)
     box_h, box_w = mask.shape[0] + 2 * pad, mask.shape[1] + 2 * pad
     height, width = image.shape[:2]
-    left = int(np.clip(left, 0, max(0, width - box_w)))
-    top = int(np.clip(top, 0, max(0, height - box_h)))
+    # Python's min/max, not np.clip: a dozen labels a frame, and np.clip costs ~10 µs a call.
+    left = min(max(int(left), 0), max(0, width - box_w))
+    top = min(max(int(top), 0), max(0, height - box_h))
     right, bottom = min(width, left + box_w), min(height, top + box_h)
     image[top:bottom, left:right] = 0
     image[top + 1 : bottom - 1, left + 1 : right - 1] = fill
@@ -454,41 +568,69 @@ def draw_scale_bar(image: np.ndarray, length_px: float, text: str) -> None:
     draw_text_box(image, text, round(x0), round(y) - 4 * thickness - font_size - 8, font_size)
 
 
-def _frustum_world(camera: Camera, depth: float) -> tuple[np.ndarray, np.ndarray]:
-    """Apex (camera center) and the four image corners at ``depth`` along the axis, world."""
-    w, h = camera.width - 0.5, camera.height - 0.5
-    corners_px = np.array([[-0.5, -0.5, 1], [w, -0.5, 1], [w, h, 1], [-0.5, h, 1]])
-    corners_cam = corners_px @ np.linalg.inv(camera.K).T * depth
-    return camera.t, corners_cam @ camera.R.T + camera.t
+_frustums: weakref.WeakKeyDictionary[Scene, tuple[np.ndarray, np.ndarray]] = (
+    weakref.WeakKeyDictionary()
+)
 
 
-def _frustum_edges(apex: np.ndarray, corners: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    edges = [(apex, corner) for corner in corners]
-    edges += [(corners[k], corners[(k + 1) % 4]) for k in range(4)]
-    # A short tick on the top edge tells up from down.
-    top_mid = (corners[0] + corners[1]) / 2
-    edges.append((top_mid, top_mid + (top_mid - (corners[2] + corners[3]) / 2) * 0.25))
-    return edges
+def _frustum_edges(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points, ``(cameras, 9, 3)`` world each, of every camera's frustum: four
+    edges from the apex (the camera center; ``starts[:, 0]``) to the image corners at 0.15
+    scene radii along the axis, the four sides of that image, and a short tick on its top edge
+    that tells up from down. Kept per scene (scenes are immutable) while the scene lives."""
+    cached = _frustums.get(scene)
+    if cached is None:
+        cached = _frustum_edges_of(scene.cameras, 0.15 * scene.radius)
+        _frustums[scene] = cached
+    return cached
 
 
-def _clip_to_camera(
-    camera: Camera, start: np.ndarray, end: np.ndarray, near: float
-) -> tuple[tuple[float, float], tuple[float, float]] | None:
-    """Project a world segment, clipped to ``z > near``; ``None`` when wholly behind."""
-    a, b = camera.world_to_camera(np.stack([start, end]))
-    if a[2] <= near and b[2] <= near:
-        return None
-    if a[2] <= near or b[2] <= near:
-        # Cut at the near plane: projecting a point behind the camera would flip it across
-        # the image and draw a line through the whole view.
-        f = (near - a[2]) / (b[2] - a[2])
+def _frustum_edges_of(cameras: Sequence[Camera], depth: float) -> tuple[np.ndarray, np.ndarray]:
+    corners_px = np.array([[[-0.5, -0.5, 1], [c.width - 0.5, -0.5, 1],
+                            [c.width - 0.5, c.height - 0.5, 1], [-0.5, c.height - 0.5, 1]]
+                           for c in cameras])  # fmt: skip
+    inverse_k = np.linalg.inv(np.stack([c.K for c in cameras]))
+    rotations = np.stack([c.R for c in cameras])
+    apexes = np.stack([c.t for c in cameras])[:, None, :]
+    corners_cam = corners_px @ inverse_k.transpose(0, 2, 1) * depth
+    corners = corners_cam @ rotations.transpose(0, 2, 1) + apexes
+    following = np.roll(corners, -1, axis=1)
+    top_mid = (corners[:, 0] + corners[:, 1]) / 2
+    bottom_mid = (corners[:, 2] + corners[:, 3]) / 2
+    tick_end = top_mid + (top_mid - bottom_mid) * 0.25
+    starts = np.concatenate([np.repeat(apexes, 4, axis=1), corners, top_mid[:, None]], axis=1)
+    ends = np.concatenate([corners, following, tick_end[:, None]], axis=1)
+    starts.setflags(write=False)
+    ends.setflags(write=False)
+    return starts, ends
+
+
+def _clip_segments(
+    camera: Camera, starts: np.ndarray, ends: np.ndarray, near: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Project world segments ``(E, 3)`` to pixels, clipped to ``z > near``.
+
+    Returns ``(E, 4)`` pixel coordinates ``(x0, y0, x1, y1)`` and ``(E,)`` bool: False for a
+    segment wholly behind the near plane. A segment crossing it is cut there: projecting a
+    point behind the camera would flip it across the image and draw a line through the view.
+    """
+    a = camera.world_to_camera(starts)
+    b = camera.world_to_camera(ends)
+    behind_a, behind_b = a[:, 2] <= near, b[:, 2] <= near
+    visible = ~(behind_a & behind_b)
+    crossing = (behind_a ^ behind_b)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = ((near - a[:, 2]) / (b[:, 2] - a[:, 2]))[:, None]
         clipped = a + f * (b - a)
-        a, b = (clipped, b) if a[2] <= near else (a, clipped)
+    a = np.where(crossing & behind_a[:, None], clipped, a)
+    b = np.where(crossing & behind_b[:, None], clipped, b)
     fx, fy, cx, cy = camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]
-    return (
-        (fx * a[0] / a[2] + cx, fy * a[1] / a[2] + cy),
-        (fx * b[0] / b[2] + cx, fy * b[1] / b[2] + cy),
-    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pixels = np.stack(
+            [fx * a[:, 0] / a[:, 2] + cx, fy * a[:, 1] / a[:, 2] + cy,
+             fx * b[:, 0] / b[:, 2] + cx, fy * b[:, 1] / b[:, 2] + cy], axis=1,
+        )  # fmt: skip
+    return pixels, visible
 
 
 @functools.lru_cache(maxsize=256)
@@ -542,8 +684,8 @@ def _free_spot(
 
     def clamp(x: int, y: int) -> tuple[int, int]:
         return (
-            int(np.clip(x, 0, max(0, width - box_w))),
-            int(np.clip(y, 0, max(0, height - box_h))),
+            min(max(int(x), 0), max(0, width - box_w)),
+            min(max(int(y), 0), max(0, height - box_h)),
         )
 
     def free(x: int, y: int) -> bool:

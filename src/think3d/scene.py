@@ -39,6 +39,16 @@ _STATS_SAMPLE = 200_000
 _FIT_SAMPLE = 5_000
 
 
+def pack_rgb(colors: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` uint8 RGB to ``(N,)`` uint32 ``r | g << 8 | b << 16``, the renderer's color
+    layout."""
+    colors = np.asarray(colors, dtype=np.uint8)
+    packed = colors[:, 0].astype(np.uint32)
+    packed |= colors[:, 1].astype(np.uint32) << np.uint32(8)
+    packed |= colors[:, 2].astype(np.uint32) << np.uint32(16)
+    return packed
+
+
 def _frozen(array: np.ndarray) -> np.ndarray:
     # Read-only: scenes are shared between threads (evaluation) and cached (MCP, RL); a
     # caller writing into one would silently change every other user's renders.
@@ -76,7 +86,9 @@ class Camera:
         t = check_array("t", np.asarray(self.t, dtype=np.float64), (3,))
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise InvalidInputError(f"K: focal lengths must be positive, got {K[0, 0]}, {K[1, 1]}")
-        if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
+        # np.allclose's tolerances, written out: allclose costs more than the whole check.
+        last_row_ok = abs(K[2, 0]) <= 1e-8 and abs(K[2, 1]) <= 1e-8 and abs(K[2, 2] - 1) <= 1.001e-5
+        if not last_row_ok or K[1, 0] != 0.0:
             raise InvalidInputError(f"K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K}")
         orthogonality = float(np.abs(R.T @ R - np.eye(3)).max())
         if orthogonality > _ROTATION_TOLERANCE or np.linalg.det(R) <= 0:
@@ -269,6 +281,12 @@ class Scene:
         return _frozen(self.points.T)
 
     @functools.cached_property
+    def packed_colors(self) -> np.ndarray:
+        """The colors as ``(N,)`` uint32 ``r | g << 8 | b << 16`` (the renderer's layout: one
+        load per pixel)."""
+        return _frozen(pack_rgb(self.colors))
+
+    @functools.cached_property
     def stats_sample(self) -> np.ndarray:
         """A deterministic, evenly strided subset of at most 200,000 points, ``(M, 3)`` float32."""
         # Strided, not random: deterministic, and a cloud written view after view is sampled
@@ -278,8 +296,12 @@ class Scene:
 
     @functools.cached_property
     def fit_sample(self) -> np.ndarray:
-        """A smaller strided subset (at most ~5,000 points) for per-view fitting, ``(M, 3)``."""
-        return self.stats_sample[:: max(1, -(-len(self.stats_sample) // _FIT_SAMPLE))]
+        """A smaller strided subset (at most ~5,000 points) for per-view fitting, ``(M, 3)``
+        float64 (the values of the float32 points, exactly)."""
+        # A contiguous float64 copy: every view projects it in float64, and converting a strided
+        # float32 view each time cost more than the projection.
+        sample = self.stats_sample[:: max(1, -(-len(self.stats_sample) // _FIT_SAMPLE))]
+        return _frozen(sample.astype(np.float64))
 
     @functools.cached_property
     def center(self) -> np.ndarray:
