@@ -23,6 +23,7 @@ import functools  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
+import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -69,22 +70,48 @@ def numpy_zbuffer(
     return image.reshape(camera.height, camera.width, 3)
 
 
-def jit_start_up(cold: bool) -> float:
-    """Seconds for the first render in a fresh process (numba cache warm or empty)."""
-    code = (
-        "import time; t=time.perf_counter();"
-        "from think3d.synthetic import demo_room; from think3d import render_view;"
-        "s=demo_room(64, 48); t0=time.perf_counter(); render_view(s, 1, 'global', 30, 20, 256);"
-        "print(time.perf_counter()-t0)"
-    )
+START_UP = """
+import numpy, sys, time
+t0 = time.perf_counter()
+from think3d import render_view
+from think3d.synthetic import demo_room
+t1 = time.perf_counter()
+scene = demo_room(64, 48)
+t2 = time.perf_counter()
+render_view(scene, 1, sys.argv[1], 30, 20, 256)
+t3 = time.perf_counter()
+print(t1 - t0, t3 - t2, "numba" in sys.modules)
+"""
+
+
+def start_up(kernels: str, mode: str) -> tuple[float, float, bool]:
+    """A fresh process with NumPy imported: seconds to import think3d, seconds of its first
+    ``mode`` frame, whether numba was imported. ``kernels``: "compiled" (the ahead-of-time
+    module, as installed), "jit" (numba's cache warm) or "jit-cold" (an empty numba cache)."""
     env = dict(os.environ)
+    runs = []
     with tempfile.TemporaryDirectory() as cache:
-        if cold:
+        if kernels != "compiled":
+            env["THINK3D_KERNELS"] = "jit"
+        if kernels == "jit-cold":
             env["NUMBA_CACHE_DIR"] = cache
-        output = subprocess.run(
-            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
-        ).stdout
-    return float(output.strip().splitlines()[-1])
+        for _ in range(1 if kernels == "jit-cold" else 5):
+            output = subprocess.run(
+                [sys.executable, "-c", START_UP, mode], env=env, capture_output=True, text=True,
+                check=True,
+            ).stdout.split()  # fmt: skip
+            runs.append((float(output[0]), float(output[1]), output[2] == "True"))
+    return min(runs, key=lambda run: run[0] + run[1])
+
+
+def help_seconds() -> float:
+    """Wall time of ``think3d --help`` in a fresh process (best of 5)."""
+    times = []
+    for _ in range(5):
+        started = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "think3d", "--help"], capture_output=True, check=True)
+        times.append(time.perf_counter() - started)
+    return min(times)
 
 
 def kernel_pipeline(scene: Scene, camera: Camera, splat: int, near: float) -> tuple:
@@ -185,9 +212,22 @@ def main() -> None:
     for fmt in ("jpeg", "png"):
         ms = median_ms(functools.partial(encode_image, image, fmt), args.repeats)
         print(f"  {fmt:<5} {ms:6.2f} ms  ({len(encode_image(image, fmt)) / 1024:.0f} KiB)")
-    print("\nstart-up, first render in a fresh process:")
-    print(f"  numba cache warm: {jit_start_up(cold=False):6.2f} s")
-    print(f"  numba cache cold: {jit_start_up(cold=True):6.2f} s")
+    print(
+        "\nstart-up: a fresh process with NumPy imported, `from think3d import render_view`, "
+        "then its first frame (64x48-px demo room, 256 px; best of 5)"
+    )
+    print(f"{'kernels':>10} {'view':>7} {'import ms':>9} {'1st frame':>9} {'total':>7} "
+          f"{'/ jit':>6} {'numba':>6}")  # fmt: skip
+    for mode in ("global", "ego"):
+        jit = start_up("jit", mode)
+        for kind in ("compiled", "jit", "jit-cold"):
+            imported, first, numba = jit if kind == "jit" else start_up(kind, mode)
+            total = imported + first
+            print(
+                f"{kind:>10} {mode:>7} {imported * 1e3:>9.0f} {first * 1e3:>9.0f} "
+                f"{total * 1e3:>7.0f} {total / sum(jit[:2]):>6.2f} {'yes' if numba else 'no':>6}"
+            )
+    print(f"\n`think3d --help`: {help_seconds():.2f} s (target < 0.3 s)")
 
 
 if __name__ == "__main__":

@@ -229,3 +229,20 @@ def test_robust_center_ignores_outliers():
         points=points, colors=np.zeros((1000, 3), np.uint8), cameras=small_scene().cameras
     )
     np.testing.assert_allclose(scene.center, [1, 2, 3], atol=0.05)
+
+
+def test_median_and_quantile_are_numpys_to_the_bit():
+    """scene.median / scene.quantile replace np.median / np.quantile on the render path (they
+    import numpy.ma on first use, 20 ms before a first frame); the results must not move."""
+    from think3d.scene import median, quantile
+
+    rng = np.random.default_rng(5)
+    for trial in range(400):
+        n = int(rng.integers(1, 300))
+        values = rng.normal(size=(n, 3)) * 10 ** rng.uniform(-3, 3)
+        if trial % 5 == 0:
+            values = np.round(values, 1)  # ties
+        assert np.array_equal(median(values), np.median(values, axis=0))
+        assert np.array_equal(median(values[:, 0]), np.median(values[:, 0]))
+        for q in (0.0, 0.5, 0.9, 1.0, float(rng.random())):
+            assert quantile(values[:, 1], q) == float(np.quantile(values[:, 1], q))

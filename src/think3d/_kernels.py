@@ -1,25 +1,29 @@
-"""Numba kernels of the point renderer. Private: callers in ``render.py`` validate the inputs.
+"""Numba kernels of the point renderer. Private: callers in ``render.py`` validate the inputs
+(and pass C-contiguous arrays: ``think3d._aot`` compiles these same functions ahead of time,
+and the compiled module does not check layouts).
 
-Each pixel holds one int64 *key*, ``(float32 bits of depth) << 32 | point index``. Depths are
-positive, so their bit patterns order like the numbers, and the smallest key is the nearest
-point, ties going to the lower index: one compare and one store per test. The splatting runs
-in passes that are exact and much faster than stamping a square per point:
+Each pixel holds one int64 *key*, ``(float32 bits of depth) << 32 | point index``
+(``think3d._keys``). Depths are positive, so their bit patterns order like the numbers, and
+the smallest key is the nearest point, ties going to the lower index: one compare and one
+store per test. The splatting runs in passes that are exact and much faster than stamping a
+square per point:
 
 1. ``zbuffer_centers``: every point is projected to its *center pixel* and a one-pixel z-buffer
-   keeps the smallest key. Points come in chunks: a branch-free, vectorised loop projects a
-   chunk (float32, structure-of-arrays input), then a scalar loop scatters it; culled points
-   go to a scratch slot past the image.
-2. ``min_filter``: a square splat of fixed side is a separable minimum filter of the keys.
+   keeps the smallest key. Points come in chunks: a branch-free loop of its own projects a
+   chunk (float32, structure-of-arrays input; LLVM vectorises it), then a scalar loop
+   scatters it, skipping culled points. A share of the cloud starts at ``first_index``, so
+   threads can fill buffers of their own that merge by an element-wise minimum.
+2. ``min_filter_rows`` / ``min_filter_columns``: a square splat of fixed side is a separable
+   minimum filter of the keys, by row ranges (threads split the rows).
 3. ``stamp_larger``: depth-dependent splats: pixels whose side exceeds the fixed one stamp
    their larger square.
-4. ``resolve``: keys become depth, index and color.
+4. ``resolve``: keys become depth, index and color (packed uint32 colors).
 
 For pixel p, a point covers p when p lies in the square around the point's center pixel; the
 winner among all covering points is the minimum of the per-center-pixel winners, because a
 point that loses its center pixel to a nearer one is covered by that nearer point's square
 (splat sizes never grow with depth, and squares of growing side are nested). The kernels are
-serial (``cache=True``, no ``parallel``): on small machines a second thread is often busy, and
-one core already meets the budget.
+serial and release the GIL (``nogil``); ``render.py`` runs them on several threads when asked.
 """
 
 from __future__ import annotations
@@ -27,9 +31,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-EMPTY_KEY = np.int64(np.iinfo(np.int64).max)
+from think3d._keys import EMPTY_KEY
+from think3d._keys import INDEX_MASK as _INDEX_MASK
+
 _CHUNK = 4096
-_INDEX_MASK = np.int64(0xFFFFFFFF)
 _INF_BITS = np.int32(0x7F800000)  # float32 +inf: the depth of an empty pixel
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from think3d.errors import InvalidInputError
 from think3d.limits import MAX_RENDER_SIDE, echo
-from think3d.scene import Camera, Scene
+from think3d.scene import Camera, Scene, quantile
 
 __all__ = [
     "AZIMUTH_RANGE",
@@ -415,7 +415,7 @@ def _back_off_distance(camera: Camera, points_world: np.ndarray, fraction: float
     )
     # A quantile, not the maximum: a few outlying points (sky, reflections) would otherwise push
     # the camera so far back that the scene shrinks to a dot.
-    return max(0.0, float(np.quantile(needed, fraction)))
+    return max(0.0, quantile(needed, fraction))
 
 
 def make_view(

@@ -23,14 +23,14 @@ import math
 import threading
 import weakref
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
 
-from think3d import _kernels
+from think3d._aot import kernels
 from think3d._checks import check_array
+from think3d._keys import EMPTY_KEY, INDEX_MASK
 from think3d.errors import InvalidInputError
 from think3d.geometry import ViewMode, ViewOptions, make_view
 from think3d.scene import Camera, Scene, pack_rgb
@@ -224,11 +224,14 @@ def _first_pass_params(camera: Camera, near: float, left: int = 0, top: int = 0)
 # Below this many points per extra thread, handing work to a thread costs more than it saves.
 _POINTS_PER_THREAD = 500_000
 _pool_lock = threading.Lock()
-_pool: tuple[int, ThreadPoolExecutor] | None = None
+_pool: tuple[int, Any] | None = None  # (workers, ThreadPoolExecutor)
 
 
-def _thread_pool(workers: int) -> ThreadPoolExecutor:
-    """A process-wide pool of ``workers`` threads (replaced when the count changes)."""
+def _thread_pool(workers: int) -> Any:
+    """A process-wide ``ThreadPoolExecutor`` of ``workers`` threads (replaced when the count
+    changes); imported here, not at start-up (10 ms that a one-thread process never needs)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     global _pool
     with _pool_lock:
         if _pool is None or _pool[0] != workers:
@@ -276,8 +279,8 @@ def _center_keys(
         out = buffers[k]
 
         def run() -> None:
-            out.fill(_kernels.EMPTY_KEY)
-            _kernels.zbuffer_centers(
+            out.fill(EMPTY_KEY)
+            kernels().zbuffer_centers(
                 xs[lo:hi], ys[lo:hi], zs[lo:hi], params, width, height, lo, out
             )
 
@@ -333,8 +336,8 @@ def index_window(
         raise InvalidInputError(f"window rows {rows}, columns {columns}: outside the image")
     keys = np.empty((bottom - top, right - left), dtype=np.int64)
     _center_keys(points_by_axis, _first_pass_params(camera, near, left, top), keys, 1)
-    index = (keys & np.int64(0xFFFFFFFF)).astype(np.int32)
-    index[keys == _kernels.EMPTY_KEY] = -1
+    index = (keys & INDEX_MASK).astype(np.int32)
+    index[keys == EMPTY_KEY] = -1
     return index
 
 
@@ -361,17 +364,17 @@ def _render(
     else:
         side = int(options.splat)
         _in_parallel(
-            [functools.partial(_kernels.min_filter_rows, centers, scratch, side, *r) for r in rows]
+            [functools.partial(kernels().min_filter_rows, centers, scratch, side, *r) for r in rows]
         )
         _in_parallel(
-            [functools.partial(_kernels.min_filter_columns, scratch, splatted, side, *r)
+            [functools.partial(kernels().min_filter_columns, scratch, splatted, side, *r)
              for r in rows]
         )  # fmt: skip
     if point_size > 0.0:
         # A point of world size s at depth z covers f·s/z pixels; the kernel compares depths
         # against f·s/side, so it needs f·s only (no division per pixel).
         size_focal = point_size * max(camera.K[0, 0], camera.K[1, 1])
-        _kernels.stamp_larger(
+        kernels().stamp_larger(
             centers, splatted, int(options.splat), size_focal, int(options.max_splat)
         )
     # One allocation for the three outputs: separate multi-megabyte arrays each come fresh from
@@ -386,7 +389,7 @@ def _render(
     keys, image_flat = splatted.reshape(-1), image.reshape(-1, 3)
     depth_flat, index_flat = depth.reshape(-1), index.reshape(-1)
     _in_parallel(
-        [functools.partial(_kernels.resolve, keys[lo:hi], packed_colors, background,
+        [functools.partial(kernels().resolve, keys[lo:hi], packed_colors, background,
                            image_flat[lo:hi], depth_flat[lo:hi], index_flat[lo:hi])
          for lo, hi in _split(height * width, shares)]
     )  # fmt: skip
@@ -470,6 +473,7 @@ def draw_camera_glyphs(
         The labels drawn; a camera whose center is behind ``camera`` or outside the image gets
         its visible frustum edges but no label.
     """
+    _check_canvas(image)
     near = 1e-3 * scene.radius
     long_side = max(camera.width, camera.height)
     # Sizes relative to the image, with floors: after a VLM's resize to ~448 px a 1-px line
@@ -491,7 +495,7 @@ def draw_camera_glyphs(
     order = order[visible[order]]
     is_anchor_edge = order // edges_per_camera == (anchor - 1 if anchor is not None else -1)
     colors = np.where(is_anchor_edge[:, None], _ANCHOR_COLOR, _CAMERA_COLOR).astype(np.uint8)
-    _kernels.draw_segments(
+    kernels().draw_segments(
         image, segments[order], colors, thickness + is_anchor_edge.astype(np.int64)
     )
     apex_uv, apex_z = camera.project(starts[:, 0])
@@ -511,6 +515,23 @@ def draw_camera_glyphs(
 
 
 _MARKER_COLOR: RGB = (255, 64, 64)
+
+
+def _check_canvas(image: np.ndarray) -> None:
+    """Drawing kernels write ``(H, W, 3)`` uint8 C-contiguous images in place (the compiled
+    ones do not check layouts): anything else is refused here."""
+    if not (
+        isinstance(image, np.ndarray)
+        and image.dtype == np.uint8
+        and image.ndim == 3
+        and image.shape[2] == 3
+        and image.flags.c_contiguous
+        and image.flags.writeable
+    ):
+        raise InvalidInputError(
+            "image: expected a writable C-contiguous (H, W, 3) uint8 array "
+            "(np.ascontiguousarray(image) makes one)"
+        )
 
 
 def _box_pad(font_size: int) -> int:
@@ -541,12 +562,13 @@ def draw_text_box(
 def draw_marker(image: np.ndarray, text: str, u: float, v: float) -> None:
     """A named point: a cross at pixel (u, v) and its name in a box beside it (``locate``'s
     points on the top-down map)."""
+    _check_canvas(image)
     long_side = max(image.shape[:2])
     arm = max(5, round(long_side / 64))
     thickness = max(2, round(long_side / 256))
     color = np.asarray(_MARKER_COLOR, dtype=np.uint8)
-    _kernels.draw_segment(image, u - arm, v - arm, u + arm, v + arm, color, thickness)
-    _kernels.draw_segment(image, u - arm, v + arm, u + arm, v - arm, color, thickness)
+    kernels().draw_segment(image, u - arm, v - arm, u + arm, v + arm, color, thickness)
+    kernels().draw_segment(image, u - arm, v + arm, u + arm, v - arm, color, thickness)
     font_size = max(16, round(long_side * 0.035))
     draw_text_box(image, text, round(u) + arm + 2, round(v) - arm - font_size, font_size,
                   _MARKER_COLOR)  # fmt: skip
@@ -555,14 +577,15 @@ def draw_marker(image: np.ndarray, text: str, u: float, v: float) -> None:
 def draw_scale_bar(image: np.ndarray, length_px: float, text: str) -> None:
     """A horizontal bar of ``length_px`` pixels with end ticks and its length as text, in the
     bottom-left corner."""
+    _check_canvas(image)
     height, width = image.shape[:2]
     thickness = max(2, round(max(height, width) / 256))
     x0, y = 0.04 * width, height - 0.05 * height
     x1 = x0 + length_px
     for color, extra in ((np.zeros(3, np.uint8), 2), (np.full(3, 255, np.uint8), 0)):
-        _kernels.draw_segment(image, x0, y, x1, y, color, thickness + extra)
+        kernels().draw_segment(image, x0, y, x1, y, color, thickness + extra)
         for x in (x0, x1):
-            _kernels.draw_segment(image, x, y - 3 * thickness, x, y + 3 * thickness, color,
+            kernels().draw_segment(image, x, y - 3 * thickness, x, y + 3 * thickness, color,
                                   thickness + extra)  # fmt: skip
     font_size = max(16, round(max(height, width) * 0.035))
     draw_text_box(image, text, round(x0), round(y) - 4 * thickness - font_size - 8, font_size)
@@ -636,6 +659,8 @@ def _clip_segments(
 @functools.lru_cache(maxsize=256)
 def _text_mask(text: str, font_size: int) -> np.ndarray:
     """``(h, w)`` bool mask of ``text`` in Pillow's bundled font, tightly cropped."""
+    from PIL import Image, ImageDraw, ImageFont  # 20 ms: paid by the first label, not import
+
     font = ImageFont.load_default(size=font_size)
     left, top, right, bottom = font.getbbox(text)
     canvas = Image.new("L", (int(right - left), int(bottom - top)), 0)

@@ -39,6 +39,35 @@ _STATS_SAMPLE = 200_000
 _FIT_SAMPLE = 5_000
 
 
+def median(values: np.ndarray) -> np.ndarray:
+    """``np.median(values, axis=0)`` of finite values, computed the same way (a partition, then
+    the mean of the middle one or two), without the 20 ms import of ``numpy.ma`` that
+    ``np.median`` does on its first call: the first frame of a process is waited for."""
+    values = np.asarray(values)
+    half = len(values) // 2
+    if len(values) % 2:
+        return np.mean(np.partition(values, half, axis=0)[half : half + 1], axis=0)
+    middle = np.partition(values, [half - 1, half], axis=0)[half - 1 : half + 1]
+    return np.mean(middle, axis=0)
+
+
+def quantile(values: np.ndarray, q: float) -> float:
+    """``np.quantile(values, q)`` of 1-D finite float64 values (the default "linear" method,
+    computed as NumPy does, to the bit), without its first-call import of ``numpy.ma``."""
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    virtual = (len(values) - 1) * np.float64(q)
+    below = int(np.floor(virtual))
+    above = min(below + 1, len(values) - 1)
+    if virtual >= len(values) - 1:
+        below = above = len(values) - 1
+    ordered = np.partition(values, sorted({below, above}))
+    low, high = ordered[below], ordered[above]
+    gamma = virtual - below
+    difference = high - low
+    # NumPy's _lerp: from the nearer end, so that the result is exact at gamma 0 and 1.
+    return float(high - difference * (1 - gamma) if gamma >= 0.5 else low + difference * gamma)
+
+
 def pack_rgb(colors: np.ndarray) -> np.ndarray:
     """``(N, 3)`` uint8 RGB to ``(N,)`` uint32 ``r | g << 8 | b << 16``, the renderer's color
     layout."""
@@ -310,7 +339,7 @@ class Scene:
         The median, not the mean, so that a few far outliers (sky, reflections) do not drag the
         orbit center of global views away from the scene.
         """
-        return np.median(self.stats_sample.astype(np.float64), axis=0)
+        return median(self.stats_sample.astype(np.float64))
 
     @functools.cached_property
     def centroid(self) -> np.ndarray:
@@ -321,7 +350,7 @@ class Scene:
     def radius(self) -> float:
         """Robust size: the 90th percentile of the distances to :attr:`center` (> 0)."""
         distances = np.linalg.norm(self.stats_sample - self.center, axis=1)
-        return max(float(np.quantile(distances, 0.9)), 1e-6)
+        return max(quantile(distances, 0.9), 1e-6)
 
     @functools.cached_property
     def point_spacing(self) -> float:
@@ -335,8 +364,8 @@ class Scene:
             depth = camera.world_to_camera(self.fit_sample)[:, 2]
             depth = depth[depth > 0]
             if depth.size:
-                footprints.append(np.median(depth) / max(camera.K[0, 0], camera.K[1, 1]))
-        spacing = float(np.median(footprints)) if footprints else 0.0
+                footprints.append(median(depth) / max(camera.K[0, 0], camera.K[1, 1]))
+        spacing = float(median(np.asarray(footprints))) if footprints else 0.0
         # Every point behind every camera (a hand-made scene): fall back to a scale-relative
         # size so "auto" splats still have a size.
         return spacing if spacing > 0 else self.radius * 1e-3

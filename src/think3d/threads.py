@@ -10,13 +10,11 @@ from __future__ import annotations
 import os
 import sys
 
-from threadpoolctl import threadpool_limits
-
 from think3d.errors import InvalidInputError
 
 __all__ = ["current_threads", "default_threads", "limit_threads"]
 
-_limiter: threadpool_limits | None = None
+_limiter: object = None  # the threadpoolctl limiter in force (kept alive)
 _current: int | None = None
 
 
@@ -35,6 +33,8 @@ def limit_threads(threads: int) -> None:
     global _limiter, _current
     if threads < 1:
         raise InvalidInputError(f"threads: expected a positive integer, got {threads}")
+    from threadpoolctl import threadpool_limits  # 3 ms: not at import (renders never need it)
+
     _limiter = threadpool_limits(limits=threads)
     numba = sys.modules.get("numba")
     if numba is not None:

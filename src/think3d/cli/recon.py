@@ -41,7 +41,11 @@ def reconstruct_command(
     weights: WeightsOption = None,
     device: DeviceOption = "auto",
     dtype: Annotated[
-        Dtype, typer.Option(help="pi3/da3 precision: fp32 (default on CPU) or bf16 (~2x faster).")
+        Dtype,
+        typer.Option(
+            help="pi3/da3 precision: fp32 (default) or bf16 (faster on GPUs with bf16 tensor "
+            "cores; 3-4x slower on a CPU, see bench/da3.py)."
+        ),
     ] = "auto",
     conf_threshold: Annotated[float, typer.Option(help="Keep sigmoid(conf) above this.")] = 0.1,
     max_points: Annotated[int, typer.Option(help="Cap on the points kept.")] = 1_000_000,

@@ -192,29 +192,62 @@ def export(
 
 @app.command()
 def warmup() -> None:
-    """Compile the render kernels once (numba caches them on disk), so that the first render of
-    every later process takes milliseconds instead of seconds."""
+    """Compile the render kernels once: ahead of time into an extension module (later processes
+    render without importing numba), and into numba's JIT cache (the fallback). The install
+    runs this."""
+    import os
+
+    import numpy as np
+
+    from think3d import _aot
     from think3d.render import RenderOptions, render_view
     from think3d.synthetic import demo_room
 
     started = time.perf_counter()
     scene = demo_room(48, 36)
-    # Every kernel variant: global views with glyphs, ego views, fixed and depth-scaled splats.
+    # Every kernel: global views with glyphs, ego views, fixed and depth-scaled splats.
     variants: list[tuple[ViewMode, int, int]] = [
         ("global", 3, 64),
         ("ego", 1, 48),
         ("global", 1, 32),
     ]
-    for mode, splat, size in variants:
-        render_view(
-            scene,
-            1,
-            mode,
-            30.0,
-            20.0,
-            size,
-            render_options=RenderOptions(splat=splat, point_size="auto"),
+
+    def render_all() -> list[np.ndarray]:
+        return [
+            render_view(
+                scene, 1, mode, 30.0, 20.0, size,
+                render_options=RenderOptions(splat=splat, point_size="auto"),
+            ).image
+            for mode, splat, size in variants
+        ]  # fmt: skip
+
+    previous = os.environ.get("THINK3D_KERNELS")
+    os.environ["THINK3D_KERNELS"] = "jit"
+    _aot.kernels.cache_clear()
+    try:
+        expected = render_all()
+    finally:
+        if previous is None:
+            del os.environ["THINK3D_KERNELS"]
+        else:
+            os.environ["THINK3D_KERNELS"] = previous
+        _aot.kernels.cache_clear()
+    try:
+        path = _aot.build()
+    except Exception as error:  # no compiler, not Linux, a read-only install: the JIT serves
+        output.print(
+            f"[yellow]render kernels: not compiled ahead of time[/] ({error}); renders use "
+            "numba's JIT (about 0.4 s more before the first frame of a process)"
         )
+    else:
+        if any(not np.array_equal(a, b) for a, b in zip(render_all(), expected, strict=True)):
+            path.unlink(missing_ok=True)  # never keep kernels that disagree with the source
+            _aot.kernels.cache_clear()
+            raise Think3DError(
+                "the ahead-of-time render kernels disagree with the JIT ones and were removed; "
+                "please report this with `think3d --version` and your CPU"
+            )
+        output.print(f"compiled render kernels: {path}")
     output.print(f"[green]render kernels ready[/] ({time.perf_counter() - started:.1f} s)")
 
 

@@ -1,0 +1,209 @@
+"""The render kernels compiled ahead of time, so that a process renders without importing numba.
+
+Importing numba and loading its cache of the kernels costs about 0.45 s on a small machine,
+which every ``think3d`` command that renders used to pay before its first frame. ``build()``
+(run by ``think3d warmup``, which the install runs) compiles the very functions of
+``think3d._kernels`` with numba's ahead-of-time compiler into one extension module; ``kernels()``
+then imports that module (a millisecond) and falls back to the JIT kernels, which import numba,
+when it is missing, stale or unloadable. One source, two ways to compile it: the results are
+identical (tested).
+
+The module is specialised for this CPU, like numba's JIT cache, and its file name carries a
+fingerprint of everything it depends on (the kernels' source, this file, the Python ABI and
+the CPU's name and feature flags from ``/proc/cpuinfo``): a changed kernel, another
+interpreter or a venv copied to another machine finds no module under its own name and uses
+the JIT until the next warm-up. Where the CPU cannot be read (not Linux), the JIT is used.
+It lives where numba keeps its cache: ``$NUMBA_CACHE_DIR`` when set, else the package's
+``__pycache__``.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.machinery
+import importlib.util
+import logging
+import os
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+__all__ = ["build", "kernels", "module_path"]
+
+_log = logging.getLogger(__name__)
+_PACKAGE = Path(__file__).resolve().parent
+_SOURCES = (_PACKAGE / "_kernels.py", Path(__file__).resolve())
+_PREFIX = "_think3d_kernels_"
+_EXPORTS = (
+    "zbuffer_centers", "min_filter_rows", "min_filter_columns", "stamp_larger", "resolve",
+    "draw_segment", "draw_segments",
+)  # fmt: skip
+
+
+def _cpu_fingerprint() -> str | None:
+    """The CPU's model and feature flags as Linux reports them; ``None`` where it does not
+    (code specialised for one CPU must not run on another, so elsewhere the JIT is used)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as cpuinfo:
+            lines = [line for line in cpuinfo if line.startswith(("model name", "flags"))]
+    except OSError:
+        return None
+    return "".join(sorted(set(lines))) or None
+
+
+@functools.cache
+def module_path() -> Path | None:
+    """Where the compiled module of the current kernels belongs (it may not exist yet);
+    ``None`` where the CPU cannot be told (not Linux)."""
+    cpu = _cpu_fingerprint()
+    if cpu is None:
+        return None
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]  # the ABI and the platform
+    digest = hashlib.sha256()
+    for source in _SOURCES:
+        digest.update(source.read_bytes())
+    digest.update(sys.version.encode())
+    digest.update(suffix.encode())
+    digest.update(cpu.encode())
+    name = f"{_PREFIX}{digest.hexdigest()[:16]}"
+    cache = Path(os.environ["NUMBA_CACHE_DIR"]) if os.environ.get("NUMBA_CACHE_DIR") else None
+    folder = cache if cache is not None else _PACKAGE / "__pycache__"
+    return folder / (name + suffix)
+
+
+def _load(path: Path) -> ModuleType | None:
+    """The extension module at ``path``, or ``None`` when it does not load or lacks a kernel."""
+    name = path.name.split(".")[0]
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        return None
+    try:
+        module = importlib.util.module_from_spec(spec)  # the dlopen happens here
+        spec.loader.exec_module(module)
+    except ImportError as error:  # a broken or foreign file: the JIT kernels still work
+        _log.warning(
+            "the compiled render kernels at %s do not load (%s); using the JIT", path, error
+        )
+        return None
+    if not all(hasattr(module, kernel) for kernel in _EXPORTS):
+        _log.warning("the compiled render kernels at %s are incomplete; using the JIT", path)
+        return None
+    return module
+
+
+@functools.cache
+def kernels() -> Any:
+    """The kernel functions: the ahead-of-time module when it is built for this setup, else
+    ``think3d._kernels`` (numba JIT). ``THINK3D_KERNELS=jit`` forces the latter."""
+    if os.environ.get("THINK3D_KERNELS", "").lower() != "jit":
+        path = module_path()
+        if path is not None and path.is_file():
+            module = _load(path)
+            if module is not None:
+                return module
+    from think3d import _kernels
+
+    return _kernels
+
+
+def _signatures() -> dict[str, Any]:
+    """Each exported kernel's one signature: the types ``render.py`` calls it with (C-contiguous
+    arrays; the compiled module does not check layouts, so its callers must)."""
+    from numba import types
+
+    def array(dtype: Any, ndim: int, readonly: bool = False) -> Any:
+        return types.Array(dtype, ndim, "C", readonly=readonly)
+
+    coords = array(types.float32, 1, readonly=True)
+    keys_1d, keys_2d = array(types.int64, 1), array(types.int64, 2)
+    image = array(types.uint8, 3)
+    index = types.intp
+    return {
+        "zbuffer_centers": types.void(
+            coords, coords, coords, array(types.float32, 1, readonly=True), index, index, index,
+            keys_1d,
+        ),
+        "min_filter_rows": types.void(keys_2d, keys_2d, index, index, index),
+        "min_filter_columns": types.void(keys_2d, keys_2d, index, index, index),
+        "stamp_larger": types.void(keys_2d, keys_2d, index, types.float64, index),
+        "resolve": types.void(
+            keys_1d, array(types.uint32, 1, readonly=True), types.uint32,
+            array(types.uint8, 2), array(types.float32, 1), array(types.int32, 1),
+        ),
+        "draw_segment": types.void(
+            image, types.float64, types.float64, types.float64, types.float64,
+            array(types.uint8, 1, readonly=True), index,
+        ),
+        "draw_segments": types.void(
+            image, array(types.float64, 2, readonly=True), array(types.uint8, 2, readonly=True),
+            array(types.int64, 1, readonly=True),
+        ),
+    }  # fmt: skip
+
+
+def build() -> Path:
+    """Compile the kernels into :func:`module_path` (atomically: a file there is complete) and
+    return that path. Needs numba, setuptools and a C compiler; takes seconds."""
+    import shutil
+    import tempfile
+    import warnings
+
+    from numba.core import compiler
+    from numba.core.errors import NumbaPendingDeprecationWarning
+
+    with warnings.catch_warnings():
+        # numba.pycc is "pending deprecation" with no replacement released yet.
+        warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
+        from numba.pycc import CC
+        from numba.pycc import compiler as pycc_compiler
+
+    from think3d import _kernels
+
+    # The AOT compiler compiles with default flags, not the decorators' options: without
+    # error_model="numpy" every division checks for zero and projection does not vectorise
+    # (3.5x slower), and without release_gil the threaded render runs one share at a time.
+    flags_base: Any = compiler.Flags
+
+    class _KernelFlags(flags_base):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.error_model = "numpy"
+            self.release_gil = True
+
+    target = module_path()
+    if target is None:
+        raise RuntimeError(
+            "the render kernels are compiled ahead of time on Linux only; elsewhere numba's "
+            "JIT compiles them on first use"
+        )
+    target.parent.mkdir(parents=True, exist_ok=True)
+    patched: Any = pycc_compiler  # the one place pycc reads its flags from
+    original_flags = patched.Flags
+    patched.Flags = _KernelFlags
+    try:
+        with tempfile.TemporaryDirectory(dir=target.parent) as scratch:
+            module = CC(target.name.split(".")[0])
+            module.output_dir = scratch
+            module.target_cpu = "host"  # like the JIT: this machine's instruction set
+            module.verbose = False
+            signatures = _signatures()
+            assert tuple(signatures) == _EXPORTS
+            for name, signature in signatures.items():
+                module.export(name, signature)(getattr(_kernels, name).py_func)
+            module.compile()
+            (built,) = Path(scratch).glob(target.name.split(".")[0] + "*")
+            partial = target.with_suffix(".partial")
+            shutil.move(built, partial)
+            os.replace(partial, target)
+        # Modules of earlier kernels (another fingerprint, same ABI) are never loaded again.
+        for stale in target.parent.glob(
+            _PREFIX + "*" + target.name[len(target.name.split(".")[0]) :]
+        ):
+            if stale != target:
+                stale.unlink(missing_ok=True)
+    finally:
+        patched.Flags = original_flags
+    kernels.cache_clear()
+    return target

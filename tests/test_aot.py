@@ -1,0 +1,124 @@
+"""The render kernels compiled ahead of time: the same results as the JIT, no numba import,
+and a safe fallback when the module is missing or broken."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from types import ModuleType
+
+import numpy as np
+import pytest
+
+from think3d import _aot, _kernels, render
+from think3d.render import RenderOptions, render_points, render_view
+from think3d.synthetic import demo_room
+
+from .reference_renderer import reference_render
+from .test_render import camera_at_origin, random_cloud
+
+
+@pytest.fixture(scope="session")
+def compiled() -> ModuleType:
+    """The compiled module of the current kernels (built here when the install has not)."""
+    if _aot.module_path() is None:
+        pytest.skip("ahead-of-time kernels are built on Linux only")
+    path = _aot.module_path()
+    if not path.is_file():
+        _aot.build()
+    module = _aot._load(path)
+    assert module is not None
+    return module
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize(("splat", "point_size"), [(1, 0.0), (3, 0.0), (2, 0.2)])
+def test_compiled_kernels_match_the_reference(monkeypatch, compiled, threads, splat, point_size):
+    monkeypatch.setattr(render, "kernels", lambda: compiled)
+    monkeypatch.setattr(render, "_POINTS_PER_THREAD", 100)
+    monkeypatch.setattr(render, "current_threads", lambda: threads)
+    points, colors = random_cloud(3000, 3)
+    points[1::7] = points[::7][: len(points[1::7])]  # exact depth ties
+    camera = camera_at_origin(71, 53)
+    options = RenderOptions(splat=splat, point_size=point_size or None, max_splat=7)
+    result = render_points(points, colors, camera, render_options=options)
+    image, index = reference_render(
+        points, colors, camera, splat=splat, point_size=point_size, max_splat=7
+    )
+    np.testing.assert_array_equal(result.index, index)
+    np.testing.assert_array_equal(result.image, image)
+
+
+def test_compiled_and_jit_views_are_identical(monkeypatch, compiled):
+    """Whole views, glyphs and labels included."""
+    scene = demo_room(96, 72)
+    views = [("global", 40.0, 25.0), ("ego", -30.0, 10.0), ("global", 180.0, 80.0)]
+
+    def render_all() -> list[np.ndarray]:
+        return [render_view(scene, 2, *view, 200).image for view in views]
+
+    monkeypatch.setattr(render, "kernels", lambda: _kernels)
+    jit = render_all()
+    monkeypatch.setattr(render, "kernels", lambda: compiled)
+    for a, b in zip(render_all(), jit, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_render_with_the_compiled_kernels_never_imports_numba(compiled):
+    code = (
+        "import sys; from think3d import render_view; from think3d.synthetic import demo_room;"
+        "render_view(demo_room(48, 36), 1, 'global', 30, 20, 128);"
+        "print('numba' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_jit_is_forced_by_the_environment(monkeypatch, compiled):
+    monkeypatch.setenv("THINK3D_KERNELS", "jit")
+    _aot.kernels.cache_clear()
+    try:
+        assert _aot.kernels() is _kernels
+    finally:
+        _aot.kernels.cache_clear()
+
+
+def test_a_broken_module_falls_back_to_the_jit(monkeypatch, tmp_path):
+    """A truncated or foreign file under the module's name is not loaded, and renders work."""
+    if _aot.module_path() is None:
+        pytest.skip("ahead-of-time kernels are built on Linux only")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    _aot.module_path.cache_clear()
+    _aot.kernels.cache_clear()
+    try:
+        path = _aot.module_path()
+        assert path is not None and path.parent == tmp_path
+        path.write_bytes(b"\x7fELF not really")
+        assert _aot.kernels() is _kernels
+    finally:
+        _aot.module_path.cache_clear()
+        _aot.kernels.cache_clear()
+
+
+def test_the_module_name_follows_the_kernel_source(monkeypatch, tmp_path):
+    """A changed kernel gets another file name: a stale module is never loaded."""
+    if _aot.module_path() is None:
+        pytest.skip("ahead-of-time kernels are built on Linux only")
+    source = tmp_path / "_kernels.py"
+    source.write_text(_aot._SOURCES[0].read_text() + "\n# changed\n")
+    before = _aot.module_path()
+    monkeypatch.setattr(_aot, "_SOURCES", (source, _aot._SOURCES[1]))
+    _aot.module_path.cache_clear()
+    try:
+        assert _aot.module_path() != before
+    finally:
+        _aot.module_path.cache_clear()
+
+
+def test_drawing_refuses_images_the_kernels_cannot_write():
+    scene = demo_room(48, 36)
+    result = render_view(scene, 1, "global", 30.0, 20.0, 64)
+    with pytest.raises(render.InvalidInputError, match="C-contiguous"):
+        render.draw_camera_glyphs(result.image[:, ::2], scene, result.camera)
+    with pytest.raises(render.InvalidInputError, match="uint8"):
+        render.draw_marker(result.image.astype(np.float32), "a", 10.0, 10.0)
