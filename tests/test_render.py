@@ -87,6 +87,30 @@ def test_equal_depths_go_to_the_lower_index():
     assert shuffled.index[center] == 0 and tuple(shuffled.image[center]) == (40, 0, 0)
 
 
+def test_a_kept_result_never_changes_when_later_renders_reuse_memory():
+    """Renders recycle the memory of results nobody holds any more; a result still held (or
+    any one of its arrays, or a view of one) is never written again."""
+    points, colors = random_cloud(3000, 11)
+    camera = camera_at_origin(64, 48)
+    other = Camera(K=camera.K, R=camera.R, t=np.array([0.3, 0.0, -0.5]), width=64, height=48)
+    kept = render_points(points, colors, camera)
+    image_only = render_points(points, colors, other).image
+    depth_view = render_points(points, colors, camera).depth[::2]
+    copies = (kept.image.copy(), kept.depth.copy(), kept.index.copy(), image_only.copy(),
+              depth_view.copy())  # fmt: skip
+    for _ in range(12):  # more renders than the blocks a thread keeps, dropped at once
+        render_points(points, colors, other)
+    dropped = render_points(points, colors, other)
+    del dropped
+    again = render_points(points, colors, camera)
+    for before, now in zip(
+        copies, (kept.image, kept.depth, kept.index, image_only, depth_view), strict=True
+    ):
+        np.testing.assert_array_equal(before, now)
+    np.testing.assert_array_equal(again.image, kept.image)
+    assert not np.shares_memory(again.image, kept.image)
+
+
 def test_near_point_occludes_far_point_regardless_of_order():
     camera = camera_at_origin()
     near = [0.0, 0.0, 2.0]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 import threading
 import weakref
 from collections.abc import Callable, Sequence
@@ -207,6 +208,35 @@ def _workspace(height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     return cached
 
 
+def _output_block(size: int) -> np.ndarray:
+    """``size`` bytes for a render's image, depth and index, in one block.
+
+    Fresh multi-megabyte memory costs a page fault per 4 KiB on first write (≈ 0.6 ms at 512²,
+    more than the resolve itself). So a thread keeps the blocks of its last few renders and
+    hands one out again once nothing refers to it any more: every array of a result holds a
+    reference to its block, so a block whose only reference is this list is free.
+    """
+    if not _COUNTED_REFERENCES:
+        return np.empty(size, dtype=np.uint8)
+    blocks: list[np.ndarray] = getattr(_workspaces, "outputs", [])
+    _workspaces.outputs = blocks
+    for block in blocks:
+        # One reference from the list, one from the loop variable, one from getrefcount.
+        if block.size == size and sys.getrefcount(block) == 3:
+            return block
+    block = np.empty(size, dtype=np.uint8)
+    blocks.append(block)
+    del blocks[:-_KEPT_OUTPUTS]
+    return block
+
+
+_KEPT_OUTPUTS = 4
+# Reference counts tell "free" only on CPython with the GIL (free-threaded builds defer counts).
+_COUNTED_REFERENCES = (
+    sys.implementation.name == "cpython" and getattr(sys, "_is_gil_enabled", lambda: True)()
+)
+
+
 def _first_pass_params(camera: Camera, near: float, left: int = 0, top: int = 0) -> np.ndarray:
     """The first pass's 17 float32 scalars (world-to-camera rotation and translation, fx, fy,
     cx, cy, near), read from registers instead of three arrays per point; ``left``/``top``
@@ -377,11 +407,8 @@ def _render(
         kernels().stamp_larger(
             centers, splatted, int(options.splat), size_focal, int(options.max_splat)
         )
-    # One allocation for the three outputs: separate multi-megabyte arrays each come fresh from
-    # the OS and cost a page fault per 4 KiB on first write (~0.9 ms at 512², more than the
-    # resolve itself), while one block of their total size is recycled by the allocator.
     pixels = height * width
-    block = np.empty(pixels * 11, dtype=np.uint8)
+    block = _output_block(pixels * 11)
     depth = block[: 4 * pixels].view(np.float32).reshape(height, width)
     index = block[4 * pixels : 8 * pixels].view(np.int32).reshape(height, width)
     image = block[8 * pixels :].reshape(height, width, 3)
