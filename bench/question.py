@@ -73,6 +73,17 @@ t_network = time.perf_counter()
 reconstructor = Reconstructor(network=random_network(), weights_id=f"random-{backend}",
                               threads=threads)
 network_seconds = time.perf_counter() - t_network
+# Timed here as well as by the episode: a random Pi3 predicts no valid camera, and the
+# episode then ends at reconstruction without a stage time of its own.
+recon_seconds = []
+untimed_reconstruct = reconstructor.reconstruct
+def timed_reconstruct(*args, **kwargs):
+    started = time.perf_counter()
+    try:
+        return untimed_reconstruct(*args, **kwargs)
+    finally:
+        recon_seconds.append(time.perf_counter() - started)
+reconstructor.reconstruct = timed_reconstruct
 paths = sorted(str(p) for p in __import__("pathlib").Path(folder).glob("view_*.jpg"))
 t0 = time.perf_counter()
 images = load_images(paths)
@@ -97,14 +108,15 @@ stages = {
     "start-up": startup,
     "network (weights)": network_seconds,
     "image decode": decode,
-    "reconstruction": s.get("reconstruction", 0.0),
+    "reconstruction": sum(recon_seconds),
     "renders": s.get("render", 0.0) + s.get("encode", 0.0),
     "model I/O": s.get("model", 0.0),
     "saving": saving,
 }
 stages["total"] = time.time() - started_at
-assert episode.status == "answered" and len(episode.renders) == 3, episode.status
-print(json.dumps(stages))
+complete = episode.status == "answered" and len(episode.renders) == 3
+assert complete or (episode.status == "error" and recon_seconds), (episode.status, episode.error)
+print(json.dumps({"stages": stages, "stopped": None if complete else episode.error}))
 """
 
 
@@ -136,7 +148,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--backends", default="da3-small,pi3")
     args = parser.parse_args()
-    results = {}
+    results: dict[str, dict[str, float]] = {}
+    stopped: dict[str, str] = {}
     with tempfile.TemporaryDirectory() as folder:
         write_images(Path(folder))
         for backend in args.backends.split(","):
@@ -151,7 +164,10 @@ def main() -> None:
             if done.returncode != 0:
                 print(done.stderr[-3000:])
                 raise SystemExit(f"{backend} failed")
-            results[backend] = json.loads(done.stdout.strip().splitlines()[-1])
+            outcome = json.loads(done.stdout.strip().splitlines()[-1])
+            results[backend] = outcome["stages"]
+            if outcome["stopped"]:
+                stopped[backend] = outcome["stopped"]
     stages = list(next(iter(results.values())))
     print(f"8 images of 504 x 378 px, 3 renders, {args.threads} threads; seconds")
     print(f"{'stage':>16} " + " ".join(f"{b:>10}" for b in results))
@@ -161,6 +177,9 @@ def main() -> None:
     if len(names) == 2:
         a, b = names
         print(f"total {b} / {a}: {results[b]['total'] / results[a]['total']:.2f}")
+    for backend, reason in stopped.items():
+        print(f"{backend}: the episode ended at reconstruction (random weights: {reason[:90]}...);"
+              " its reconstruction is timed, the later stages did not run")  # fmt: skip
     for backend, stage_seconds in results.items():
         slowest = max((k for k in stage_seconds if k != "total"), key=stage_seconds.get)
         verdict = "under" if stage_seconds["total"] < 10 else "OVER"

@@ -31,7 +31,7 @@ from _kernels_before import render_before23  # noqa: E402
 from _timing import median_ms  # noqa: E402
 from think3d import RenderOptions, Scene, encode_image, render_view  # noqa: E402
 from think3d.geometry import make_view  # noqa: E402
-from think3d.render import _first_pass_params, _render  # noqa: E402
+from think3d.render import _first_pass_params, _render, _shares  # noqa: E402
 from think3d.scene import Camera  # noqa: E402
 from think3d.synthetic import demo_room  # noqa: E402
 from think3d.threads import limit_threads  # noqa: E402
@@ -198,7 +198,10 @@ def main() -> None:
                     assert np.array_equal(mine, theirs), "the parallel pass disagrees"
                 parallel_ms = median_ms(ours, args.repeats)
                 limit_threads(1)
-                line += f" {parallel_ms:>7.2f} {ours_ms / parallel_ms:>7.2f}x"
+                shares = _shares(n, args.threads)
+                line += f" {parallel_ms:>7.2f} {ours_ms / parallel_ms:>7.2f}x" + (
+                    "  (1 share: the serial path)" if shares == 1 else ""
+                )
             print(line)
             if n == 1_000_000 and size == 512 and splat == 3 and one_by_one:
                 within = "yes" if view_ms <= 1.5 * one_by_one else "NO"
