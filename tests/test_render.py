@@ -75,6 +75,33 @@ def test_parallel_render_is_identical_to_the_reference(monkeypatch, threads, spl
     assert not np.isin(result.index, np.arange(2500, 3000)).any()
 
 
+def test_threaded_renders_from_several_threads_at_once_do_not_interfere(monkeypatch):
+    """Evaluation renders from worker threads; each render's own shares go to the shared
+    pool. Every result equals the serial one."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from think3d import render
+
+    points, colors = random_cloud(4000, 9)
+    cameras = [
+        Camera(K=camera_at_origin(64, 48).K, R=np.eye(3), t=np.array([0.1 * k, 0.0, -0.3 * k]),
+               width=64, height=48)
+        for k in range(6)
+    ]  # fmt: skip
+    serial = [render_points(points, colors, c, render_options=RenderOptions(splat=3))
+              for c in cameras]  # fmt: skip
+    monkeypatch.setattr(render, "_POINTS_PER_THREAD", 100)
+    monkeypatch.setattr(render, "current_threads", lambda: 2)
+    with ThreadPoolExecutor(3) as pool:
+        threaded = list(pool.map(
+            lambda c: render_points(points, colors, c, render_options=RenderOptions(splat=3)),
+            cameras * 4,
+        ))  # fmt: skip
+    for k, result in enumerate(threaded):
+        np.testing.assert_array_equal(result.index, serial[k % 6].index)
+        np.testing.assert_array_equal(result.image, serial[k % 6].image)
+
+
 def test_equal_depths_go_to_the_lower_index():
     """The tie rule: of points at exactly the same depth in one pixel, the lowest index is
     drawn, whatever the order they come in."""

@@ -254,21 +254,19 @@ def _first_pass_params(camera: Camera, near: float, left: int = 0, top: int = 0)
 # Below this many points per extra thread, handing work to a thread costs more than it saves.
 _POINTS_PER_THREAD = 500_000
 _pool_lock = threading.Lock()
-_pool: tuple[int, Any] | None = None  # (workers, ThreadPoolExecutor)
+_pools: dict[int, Any] = {}  # workers → ThreadPoolExecutor
 
 
 def _thread_pool(workers: int) -> Any:
-    """A process-wide ``ThreadPoolExecutor`` of ``workers`` threads (replaced when the count
-    changes); imported here, not at start-up (10 ms that a one-thread process never needs)."""
+    """A process-wide ``ThreadPoolExecutor`` of ``workers`` threads, one per count and never
+    shut down (a render on another thread may be using it); imported here, not at start-up
+    (10 ms that a one-thread process never needs)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    global _pool
     with _pool_lock:
-        if _pool is None or _pool[0] != workers:
-            if _pool is not None:
-                _pool[1].shutdown(wait=False)
-            _pool = (workers, ThreadPoolExecutor(workers, thread_name_prefix="think3d-render"))
-        return _pool[1]
+        if workers not in _pools:
+            _pools[workers] = ThreadPoolExecutor(workers, thread_name_prefix="think3d-render")
+        return _pools[workers]
 
 
 def _in_parallel(tasks: Sequence[Callable[[], None]]) -> None:
