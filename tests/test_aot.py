@@ -122,3 +122,25 @@ def test_drawing_refuses_images_the_kernels_cannot_write():
         render.draw_camera_glyphs(result.image[:, ::2], scene, result.camera)
     with pytest.raises(render.InvalidInputError, match="uint8"):
         render.draw_marker(result.image.astype(np.float32), "a", 10.0, 10.0)
+
+
+def test_an_install_the_user_cannot_write_builds_into_the_user_cache(monkeypatch, tmp_path):
+    if _aot.module_path() is None:
+        pytest.skip("ahead-of-time kernels are built on Linux only")
+    package = tmp_path / "site-packages" / "think3d"
+    package.mkdir(parents=True)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setattr(_aot, "_PACKAGE", package)
+    monkeypatch.setattr(_aot, "_writable", lambda folder: not str(folder).startswith(str(package)))
+    _aot.module_path.cache_clear()
+    try:
+        path = _aot.module_path()
+        assert path.parent == tmp_path / "cache" / "think3d" / "kernels"
+        # A module that the install did build (say, as root) is found first.
+        (package / "__pycache__").mkdir()
+        (package / "__pycache__" / path.name).write_bytes(b"")
+        _aot.module_path.cache_clear()
+        assert _aot.module_path() == package / "__pycache__" / path.name
+    finally:
+        _aot.module_path.cache_clear()

@@ -14,7 +14,7 @@ the CPU's name and feature flags from ``/proc/cpuinfo``): a changed kernel, anot
 interpreter or a venv copied to another machine finds no module under its own name and uses
 the JIT until the next warm-up. Where the CPU cannot be read (not Linux), the JIT is used.
 It lives where numba keeps its cache: ``$NUMBA_CACHE_DIR`` when set, else the package's
-``__pycache__``.
+``__pycache__`` or, for an install the user cannot write, ``~/.cache/think3d/kernels``.
 """
 
 from __future__ import annotations
@@ -67,10 +67,34 @@ def module_path() -> Path | None:
     digest.update(sys.version.encode())
     digest.update(suffix.encode())
     digest.update(cpu.encode())
-    name = f"{_PREFIX}{digest.hexdigest()[:16]}"
-    cache = Path(os.environ["NUMBA_CACHE_DIR"]) if os.environ.get("NUMBA_CACHE_DIR") else None
-    folder = cache if cache is not None else _PACKAGE / "__pycache__"
-    return folder / (name + suffix)
+    file_name = f"{_PREFIX}{digest.hexdigest()[:16]}{suffix}"
+    folders = _folders()
+    for folder in folders:  # a module already built, wherever it was put
+        if (folder / file_name).is_file():
+            return folder / file_name
+    for folder in folders:  # else where a build can write
+        if _writable(folder):
+            return folder / file_name
+    return folders[-1] / file_name
+
+
+def _folders() -> list[Path]:
+    """Where compiled modules live, as numba's cache: ``$NUMBA_CACHE_DIR`` when set; else the
+    package's ``__pycache__``, then (for an install this user cannot write) the user's cache
+    folder."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return [Path(os.environ["NUMBA_CACHE_DIR"])]
+    user_cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return [_PACKAGE / "__pycache__", user_cache / "think3d" / "kernels"]
+
+
+def _writable(folder: Path) -> bool:
+    """``folder`` exists and can be written, or can be created."""
+    while not folder.exists():
+        if folder.parent == folder:
+            return False
+        folder = folder.parent
+    return folder.is_dir() and os.access(folder, os.W_OK | os.X_OK)
 
 
 def _load(path: Path) -> ModuleType | None:
