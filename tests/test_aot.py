@@ -3,6 +3,7 @@ and a safe fallback when the module is missing or broken."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from types import ModuleType
@@ -25,6 +26,8 @@ def compiled() -> ModuleType:
         pytest.skip("ahead-of-time kernels are built on Linux only")
     path = _aot.module_path()
     if not path.is_file():
+        if not any(shutil.which(compiler) for compiler in ("cc", "gcc", "clang")):
+            pytest.skip("no C compiler: the kernels cannot be compiled ahead of time here")
         _aot.build()
     module = _aot._load(path)
     assert module is not None
