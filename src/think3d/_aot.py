@@ -20,19 +20,21 @@ It lives where numba keeps its cache: ``$NUMBA_CACHE_DIR`` when set, else the pa
 from __future__ import annotations
 
 import functools
-import hashlib
 import importlib.machinery
 import importlib.util
-import logging
 import os
 import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-__all__ = ["build", "kernels", "module_path"]
+try:  # the C module behind hashlib.blake2b: 0.4 ms to import where hashlib takes 6 ms, and
+    # this runs before every process's first frame
+    from _blake2 import blake2b
+except ImportError:  # another Python implementation
+    from hashlib import blake2b
 
-_log = logging.getLogger(__name__)
+__all__ = ["build", "kernels", "module_path"]
 _PACKAGE = Path(__file__).resolve().parent
 _SOURCES = (_PACKAGE / "_kernels.py", Path(__file__).resolve())
 _PREFIX = "_think3d_kernels_"
@@ -61,13 +63,13 @@ def module_path() -> Path | None:
     if cpu is None:
         return None
     suffix = importlib.machinery.EXTENSION_SUFFIXES[0]  # the ABI and the platform
-    digest = hashlib.sha256()
+    digest = blake2b(digest_size=16)
     for source in _SOURCES:
         digest.update(source.read_bytes())
     digest.update(sys.version.encode())
     digest.update(suffix.encode())
     digest.update(cpu.encode())
-    file_name = f"{_PREFIX}{digest.hexdigest()[:16]}{suffix}"
+    file_name = f"{_PREFIX}{digest.hexdigest()}{suffix}"
     folders = _folders()
     for folder in folders:  # a module already built, wherever it was put
         if (folder / file_name).is_file():
@@ -107,14 +109,18 @@ def _load(path: Path) -> ModuleType | None:
         module = importlib.util.module_from_spec(spec)  # the dlopen happens here
         spec.loader.exec_module(module)
     except ImportError as error:  # a broken or foreign file: the JIT kernels still work
-        _log.warning(
-            "the compiled render kernels at %s do not load (%s); using the JIT", path, error
-        )
+        _warn(f"the compiled render kernels at {path} do not load ({error}); using the JIT")
         return None
     if not all(hasattr(module, kernel) for kernel in _EXPORTS):
-        _log.warning("the compiled render kernels at %s are incomplete; using the JIT", path)
+        _warn(f"the compiled render kernels at {path} are incomplete; using the JIT")
         return None
     return module
+
+
+def _warn(message: str) -> None:
+    import logging  # only on this rare path: 3 ms before a first frame otherwise
+
+    logging.getLogger(__name__).warning(message)
 
 
 @functools.cache

@@ -4,10 +4,8 @@
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import os
 import stat
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
@@ -23,6 +21,8 @@ def atomic_open(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
     A reader never sees a half-written file and a crash leaves the previous content in place;
     two writers of the same path race harmlessly (the last complete file wins).
     """
+    import tempfile  # here, not at import: 3 ms that a process that only renders never needs
+
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
@@ -52,6 +52,8 @@ def safe_name(text: str, max_length: int = 48) -> str:
     a name (``a/b`` and ``a_b`` differ) and no name is ``..``, empty, or absolute.
     """
     kept = "".join(c if c.isascii() and (c.isalnum() or c in "-_.") else "_" for c in text)
+    import hashlib  # here, not at import (6 ms)
+
     digest = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:8]
     return f"{kept[:max_length].lstrip('.')}-{digest}"
 

@@ -15,7 +15,6 @@ import functools
 import io
 import json
 import os
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -507,6 +506,8 @@ CAMERA_ARRAYS = dict.fromkeys(("K.npy", "c2w.npy", "image_size.npy"), MAX_SCENE_
 def _check_scene_size(source: io.BytesIO, max_points: int) -> None:
     """Refuse a scene whose arrays are too large, reading only the zip directory and each
     array's ``.npy`` header (a few bytes decompressed per array)."""
+    import zipfile  # here, not at import (4 ms before a first frame)
+
     with zipfile.ZipFile(source) as bundle:
         members = bundle.infolist()
         declared = sum(member.file_size for member in members)
