@@ -51,6 +51,7 @@ from tests.serve.conftest import running  # noqa: E402
 
 from think3d.agent.build import AgentSettings, build_agent  # noqa: E402
 from think3d.bench.evaluate import EvalSettings, evaluate, rescore  # noqa: E402
+from think3d.bench.scoring import accuracy  # noqa: E402
 from think3d.serve.chat_endpoint import ServeSettings, build_app  # noqa: E402
 
 ENV = ROOT / ".bench-envs" / "lmms-eval"
@@ -176,17 +177,23 @@ def main() -> None:
                 EvalSettings(benchmark="blink", subset="val", data_dir=data, agent=settings),
                 work / "eval",
             )
-        ours = 100 * sum(r.correct for r in outcome.rows) / len(outcome.rows)
+        ours = accuracy(r.correct for r in outcome.rows)
         rescored = rescore(samples, "blink", source="lmms-eval")
-        again = 100 * sum(r.correct for r in rescored.rows) / len(rescored.rows)
-    expected = 100 * sum(1 for k in range(1, args.items + 1) if k % 4) / args.items
+        again = accuracy(r.correct for r in rescored.rows)
+    expected = accuracy(k % 4 != 0 for k in range(1, args.items + 1))
     print(f"items: {args.items}; the scripted model is right on {expected:.2f} %")
     print(f"{'lmms-eval (think3d serve --reply full)':>44}: {scores['full']:6.2f} %")
     print(f"{'lmms-eval (think3d serve --reply answer)':>44}: {harness:6.2f} %")
     print(f"{'think3d score --from lmms-eval (same file)':>44}: {again:6.2f} %")
     print(f"{'think3d eval (same items, same replies)':>44}: {ours:6.2f} %")
-    one_item = 100 / args.items + 1e-9
-    agree = abs(harness - ours) <= one_item and abs(again - ours) <= one_item
+    require_agreement(harness, again, ours, args.items)
+
+
+def require_agreement(harness: float, rescored: float, ours: float, items: int) -> None:
+    """Say whether the harness's, the rescored and think3d's own accuracies agree within one
+    item, and exit 1 when they do not."""
+    one_item = 100 / items + 1e-9
+    agree = abs(harness - ours) <= one_item and abs(rescored - ours) <= one_item
     print("agree within one item" if agree else "DISAGREE")
     if not agree:
         raise SystemExit(1)

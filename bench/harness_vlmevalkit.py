@@ -34,9 +34,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/ beside sr
 from tests.chat_server import ChatServer  # noqa: E402
 from tests.serve.conftest import running  # noqa: E402
 
-from harness_lmms import ROOT, answer_of, png, responder, write_blink  # noqa: E402
+from harness_lmms import (  # noqa: E402
+    ROOT,
+    answer_of,
+    png,
+    require_agreement,
+    responder,
+    write_blink,
+)
 from think3d.agent.build import AgentSettings, build_agent  # noqa: E402
 from think3d.bench.evaluate import EvalSettings, evaluate, rescore  # noqa: E402
+from think3d.bench.scoring import accuracy  # noqa: E402
 from think3d.serve.chat_endpoint import ServeSettings, build_app  # noqa: E402
 
 ENV = ROOT / ".bench-envs" / "vlmevalkit"
@@ -142,18 +150,14 @@ def main() -> None:
                 EvalSettings(benchmark="blink", subset="val", data_dir=data, agent=settings),
                 work / "eval",
             )
-        ours = 100 * sum(r.correct for r in outcome.rows) / len(outcome.rows)
+        ours = accuracy(r.correct for r in outcome.rows)
         rescored = rescore(table, "blink", source="vlmevalkit")
-        again = 100 * sum(r.correct for r in rescored.rows) / len(rescored.rows)
+        again = accuracy(r.correct for r in rescored.rows)
     print(f"items: {args.items}")
     print(f"{'VLMEvalKit (exact_matching)':>44}: {harness:6.2f} %")
     print(f"{'think3d score --from vlmevalkit (same table)':>44}: {again:6.2f} %")
     print(f"{'think3d eval (same items, same replies)':>44}: {ours:6.2f} %")
-    one_item = 100 / args.items + 1e-9
-    agree = abs(harness - ours) <= one_item and abs(again - ours) <= one_item
-    print("agree within one item" if agree else "DISAGREE")
-    if not agree:
-        raise SystemExit(1)
+    require_agreement(harness, again, ours, args.items)
 
 
 if __name__ == "__main__":
