@@ -107,8 +107,23 @@ OFFICIAL_PACKAGES = [
      "opencv-python-headless"],
 ]  # fmt: skip
 
+# The timed part of both children below (each in its own environment): ``net``, ``folder``,
+# ``precision`` and ``repeats`` are set; leaves ``depth`` (the warm-up's) and ``times``.
+TIME_FORWARD = r"""
+x = torch.load(f"{folder}/input.pt")
+def run():
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
+                                                enabled=precision == "bf16"):
+        return net(x)["depth"].float()
+depth = run()
+times = []
+for _ in range(repeats):
+    start = time.perf_counter(); run(); times.append(time.perf_counter() - start)
+"""
+
 # Runs in the official environment: build, seed, save the checkpoint, time, save depth.
-OFFICIAL = r"""
+OFFICIAL = (
+    r"""
 import json, sys, time, warnings
 warnings.filterwarnings("ignore")
 import torch
@@ -132,40 +147,29 @@ for key, value in net.state_dict().items():
         seen.add(value.data_ptr())
         tensors[f"model.{key}"] = value.contiguous().clone()
 save_file(tensors, f"{folder}/model.safetensors")
-x = torch.load(f"{folder}/input.pt")
-def run():
-    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
-                                                enabled=precision == "bf16"):
-        return net(x)["depth"].float()
-depth = run()
-times = []
-for _ in range(repeats):
-    start = time.perf_counter(); run(); times.append(time.perf_counter() - start)
-torch.save(depth, f"{folder}/official_depth.pt")
+"""
+    + TIME_FORWARD
+    + r"""torch.save(depth, f"{folder}/official_depth.pt")
 print(json.dumps({"seconds": sorted(times)[len(times) // 2]}))
 """
+)
 
 # Runs in the project's environment on the same checkpoint and input.
-OURS = r"""
+OURS = (
+    r"""
 import json, sys, time
 import torch
 from think3d.recon.da3.weights import load_da3
 folder, threads, repeats, precision = sys.argv[1], *map(int, sys.argv[2:4]), sys.argv[4]
 torch.set_num_threads(threads)
 net = load_da3(f"{folder}/model.safetensors").eval()
-x = torch.load(f"{folder}/input.pt")
-def run():
-    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16,
-                                                enabled=precision == "bf16"):
-        return net(x)["depth"].float()
-depth = run()
-times = []
-for _ in range(repeats):
-    start = time.perf_counter(); run(); times.append(time.perf_counter() - start)
-official = torch.load(f"{folder}/official_depth.pt")
+"""
+    + TIME_FORWARD
+    + r"""official = torch.load(f"{folder}/official_depth.pt")
 difference = float((depth - official).abs().max() / official.abs().max())
 print(json.dumps({"seconds": sorted(times)[len(times) // 2], "rel_diff": difference}))
 """
+)
 
 
 def official_environment() -> Path:
