@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 
 from think3d import _aot, _kernels, render
-from think3d.render import RenderOptions, render_points, render_view
+from think3d.render import render_view
 from think3d.synthetic import demo_room
 
-from .reference_renderer import reference_render
-from .test_render import camera_at_origin, random_cloud
+from .test_render import assert_matches_reference, random_cloud
 
 
 @pytest.fixture(scope="session")
@@ -42,14 +41,7 @@ def test_compiled_kernels_match_the_reference(monkeypatch, compiled, threads, sp
     monkeypatch.setattr(render, "current_threads", lambda: threads)
     points, colors = random_cloud(3000, 3)
     points[1::7] = points[::7][: len(points[1::7])]  # exact depth ties
-    camera = camera_at_origin(71, 53)
-    options = RenderOptions(splat=splat, point_size=point_size or None, max_splat=7)
-    result = render_points(points, colors, camera, render_options=options)
-    image, index = reference_render(
-        points, colors, camera, splat=splat, point_size=point_size, max_splat=7
-    )
-    np.testing.assert_array_equal(result.index, index)
-    np.testing.assert_array_equal(result.image, image)
+    assert_matches_reference(points, colors, splat, point_size)
 
 
 def test_compiled_and_jit_views_are_identical(monkeypatch, compiled):

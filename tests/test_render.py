@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from think3d import RenderOptions, render_points, render_view
+from think3d import RenderOptions, RenderResult, render_points, render_view
 from think3d.errors import InvalidInputError
 from think3d.geometry import ViewOptions
 from think3d.images import encode_image
@@ -32,14 +32,11 @@ def random_cloud(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return points, colors
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize(
-    ("splat", "point_size"), [(1, 0.0), (3, 0.0), (2, 0.0), (1, 0.05), (2, 0.2)]
-)
-def test_kernel_matches_reference_pixel_for_pixel(seed: int, splat: int, point_size: float):
-    points, colors = random_cloud(3000, seed)
-    # Duplicate some points so exact depth ties are exercised (lower index must win).
-    points[1::7] = points[::7][: len(points[1::7])]
+def assert_matches_reference(
+    points: np.ndarray, colors: np.ndarray, splat: int, point_size: float
+) -> RenderResult:
+    """Render from the origin (71 x 53 px, splats up to 7) and require the NumPy reference's
+    index and image exactly; returns the render."""
     camera = camera_at_origin(71, 53)
     options = RenderOptions(splat=splat, point_size=point_size or None, max_splat=7)
     result = render_points(points, colors, camera, render_options=options)
@@ -48,6 +45,18 @@ def test_kernel_matches_reference_pixel_for_pixel(seed: int, splat: int, point_s
     )
     np.testing.assert_array_equal(result.index, index)
     np.testing.assert_array_equal(result.image, image)
+    return result
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize(
+    ("splat", "point_size"), [(1, 0.0), (3, 0.0), (2, 0.0), (1, 0.05), (2, 0.2)]
+)
+def test_kernel_matches_reference_pixel_for_pixel(seed: int, splat: int, point_size: float):
+    points, colors = random_cloud(3000, seed)
+    # Duplicate some points so exact depth ties are exercised (lower index must win).
+    points[1::7] = points[::7][: len(points[1::7])]
+    assert_matches_reference(points, colors, splat, point_size)
 
 
 @pytest.mark.parametrize("threads", [2, 3])
@@ -63,15 +72,8 @@ def test_parallel_render_is_identical_to_the_reference(monkeypatch, threads, spl
     # Copies of the first points at the end: every tie spans two shares, and the copy (the
     # higher index, in a later share) must lose.
     points[-500:] = points[:500]
-    camera = camera_at_origin(71, 53)
-    options = RenderOptions(splat=splat, point_size=point_size or None, max_splat=7)
-    result = render_points(points, colors, camera, render_options=options)
-    image, index = reference_render(
-        points, colors, camera, splat=splat, point_size=point_size, max_splat=7
-    )
     assert render._shares(len(points), threads) == threads
-    np.testing.assert_array_equal(result.index, index)
-    np.testing.assert_array_equal(result.image, image)
+    result = assert_matches_reference(points, colors, splat, point_size)
     assert not np.isin(result.index, np.arange(2500, 3000)).any()
 
 
