@@ -12,6 +12,7 @@ from think3d import RenderOptions, RenderResult, render_points, render_view
 from think3d.errors import InvalidInputError
 from think3d.geometry import ViewOptions
 from think3d.images import encode_image
+from think3d.render import render_scene
 from think3d.scene import Camera, scene_from_rgbd
 from think3d.synthetic import pinhole, raycast
 
@@ -313,6 +314,24 @@ def test_depth_dependent_splats_close_holes_when_zooming_in():
     assert 0.2 < holes["3px"] < 0.6
     assert holes["auto"] < 0.02
     assert holes["auto"] < holes["3px"] < holes["1px"]
+
+
+@pytest.mark.parametrize("options", [RenderOptions(), RenderOptions(splat=2, point_size=0.05)])
+def test_render_scene_is_render_points_of_the_scene(sense_scene, options):
+    camera = sense_scene.camera(2).resized(96, 72)
+    expected = render_points(sense_scene.points, sense_scene.colors, camera, render_options=options)
+    result = render_scene(sense_scene, camera, render_options=options)
+    np.testing.assert_array_equal(result.image, expected.image)
+    np.testing.assert_array_equal(result.index, expected.index)
+    np.testing.assert_array_equal(result.depth, expected.depth)
+
+
+def test_render_scene_takes_the_scenes_auto_point_size(sense_scene):
+    camera = sense_scene.camera(1).resized(96, 72)
+    auto = render_scene(sense_scene, camera, render_options=RenderOptions(point_size="auto"))
+    size = 1.5 * sense_scene.point_spacing
+    fixed = render_scene(sense_scene, camera, render_options=RenderOptions(point_size=size))
+    np.testing.assert_array_equal(auto.image, fixed.image)
 
 
 def test_point_size_auto_needs_a_scene():

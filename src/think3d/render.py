@@ -1,10 +1,11 @@
 """The point renderer: z-buffer splatting of a colored cloud, plus the camera glyph overlay.
 
-Two public entry points, ordered data → camera → size → keyword options (``view_options``:
+Public entry points, ordered data → camera → size → keyword options (``view_options``:
 how the view camera is built; ``render_options``: how points are drawn):
 
 * :func:`render_points` draws any points with any :class:`~think3d.scene.Camera` (its ``width``
-  x ``height`` is the output size).
+  x ``height`` is the output size); :func:`render_scene` does the same for a scene's cloud,
+  from the scene's cached layout.
 * :func:`render_view` is the Think3D tool: ``render_view(scene, camera, mode, azimuth,
   elevation)`` builds the view camera (``think3d.geometry``) and draws the scene, with a
   frustum and a number for every input camera in global views.
@@ -42,6 +43,7 @@ __all__ = [
     "RenderOptions",
     "RenderResult",
     "render_points",
+    "render_scene",
     "render_view",
 ]
 
@@ -189,6 +191,27 @@ def render_points(
         near,
         float(point_size) if point_size is not None else 0.0,
     )
+
+
+def render_scene(
+    scene: Scene, camera: Camera, *, render_options: RenderOptions | None = None
+) -> RenderResult:
+    """:func:`render_points` of ``scene``'s points and colors with any ``camera``, from the
+    scene's cached render layout (no per-call transpose and color packing: ~3 ms at 1M
+    points); ``point_size="auto"`` is the scene's, as in :func:`render_view`. No glyphs."""
+    options = render_options or RenderOptions()
+    near = options.near if options.near is not None else 1e-6
+    return _render(
+        scene.points_by_axis, scene.packed_colors, camera, options, near,
+        _point_size(options, scene),
+    )  # fmt: skip
+
+
+def _point_size(options: RenderOptions, scene: Scene) -> float:
+    """The world size of a point (0: fixed splats); ``"auto"`` from the scene's spacing."""
+    if options.point_size == "auto":
+        return _AUTO_POINT_SIZE * scene.point_spacing
+    return float(options.point_size) if options.point_size is not None else 0.0
 
 
 _workspaces = threading.local()
@@ -459,16 +482,13 @@ def render_view(
     near = options.near if options.near is not None else 1e-3 * scene.radius
     if view.near is not None:  # a backed-off global view cuts away what lies in front
         near = max(near, view.near)
-    point_size = options.point_size
-    if point_size == "auto":
-        point_size = _AUTO_POINT_SIZE * scene.point_spacing
     result = _render(
         scene.points_by_axis,
         scene.packed_colors,
         render_camera,
         options,
         near,
-        float(point_size) if point_size is not None else 0.0,
+        _point_size(options, scene),
     )
     if glyphs if glyphs is not None else mode == "global":
         highlight = None if isinstance(camera, Camera) else int(camera)

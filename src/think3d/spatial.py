@@ -30,7 +30,7 @@ from think3d.render import (
     draw_marker,
     draw_scale_bar,
     index_window,
-    render_points,
+    render_scene,
 )
 from think3d.scene import Camera, Scene
 
@@ -464,7 +464,7 @@ def top_down_map(scene: Scene, points: Sequence[Place] = (), size: int = 512) ->
         point_size=1.5 * scene.point_spacing,
         max_splat=max(9, size // 48),
     )
-    image = render_points(scene.points, scene.colors, camera, render_options=options).image
+    image = render_scene(scene, camera, render_options=options).image
     image = np.ascontiguousarray(image)
     draw_camera_glyphs(image, scene, camera, anchor=1)
     for point in points:

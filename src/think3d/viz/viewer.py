@@ -36,7 +36,7 @@ from think3d.agent.trajectory import Trajectory, load_trajectory
 from think3d.errors import InvalidInputError, MissingDependencyError
 from think3d.geometry import gravity_up, make_view
 from think3d.images import decode_image, load_image
-from think3d.render import RenderOptions, render_points
+from think3d.render import RenderOptions, render_scene
 from think3d.scene import Camera, Scene
 
 if TYPE_CHECKING:
@@ -472,10 +472,7 @@ class Think3DViewer:
         the scene rendered at its own resolution."""
         if self.images:
             return [np.asarray(image) for image in self.images]
-        return [
-            render_points(self.scene.points, self.scene.colors, camera).image
-            for camera in self.scene.cameras
-        ]
+        return [render_scene(self.scene, camera).image for camera in self.scene.cameras]
 
     def input_image(self, number: int) -> np.ndarray:
         """Input image ``number`` as a panel thumbnail."""
@@ -515,9 +512,7 @@ class Think3DViewer:
 
     def _camera_image(self, camera: Camera) -> np.ndarray:
         small = camera.resized(*_thumbnail(camera.width, camera.height))
-        return render_points(
-            self.scene.points, self.scene.colors, small, render_options=RenderOptions(splat=2)
-        ).image
+        return render_scene(self.scene, small, render_options=RenderOptions(splat=2)).image
 
     def _frustum(
         self,
