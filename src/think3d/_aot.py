@@ -176,7 +176,6 @@ def _signatures() -> dict[str, Any]:
 def build() -> Path:
     """Compile the kernels into :func:`module_path` (atomically: a file there is complete) and
     return that path. Needs numba, setuptools and a C compiler; takes seconds."""
-    import shutil
     import tempfile
     import warnings
 
@@ -209,12 +208,14 @@ def build() -> Path:
             "JIT compiles them on first use"
         )
     target.parent.mkdir(parents=True, exist_ok=True)
+    stem = target.name.split(".")[0]  # the module's name; the rest is the ABI suffix
     patched: Any = pycc_compiler  # the one place pycc reads its flags from
     original_flags = patched.Flags
     patched.Flags = _KernelFlags
     try:
+        # Built beside its final place, so that the rename is atomic (same file system).
         with tempfile.TemporaryDirectory(dir=target.parent) as scratch:
-            module = CC(target.name.split(".")[0])
+            module = CC(stem)
             module.output_dir = scratch
             module.target_cpu = "host"  # like the JIT: this machine's instruction set
             module.verbose = False
@@ -223,14 +224,10 @@ def build() -> Path:
             for name, signature in signatures.items():
                 module.export(name, signature)(getattr(_kernels, name).py_func)
             module.compile()
-            (built,) = Path(scratch).glob(target.name.split(".")[0] + "*")
-            partial = target.with_suffix(".partial")
-            shutil.move(built, partial)
-            os.replace(partial, target)
+            (built,) = Path(scratch).glob(stem + "*")
+            os.replace(built, target)
         # Modules of earlier kernels (another fingerprint, same ABI) are never loaded again.
-        for stale in target.parent.glob(
-            _PREFIX + "*" + target.name[len(target.name.split(".")[0]) :]
-        ):
+        for stale in target.parent.glob(_PREFIX + "*" + target.name[len(stem) :]):
             if stale != target:
                 stale.unlink(missing_ok=True)
     finally:
