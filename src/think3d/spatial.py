@@ -32,7 +32,7 @@ from think3d.render import (
     index_window,
     render_scene,
 )
-from think3d.scene import Camera, Scene
+from think3d.scene import Camera, Scene, median
 
 __all__ = [
     "GROUNDING_SCALE",
@@ -279,7 +279,7 @@ def locate(
     if box is not None:
         span = points.max(axis=0) - points.min(axis=0)
         extent = (float(span[0]), float(span[1]), float(span[2]))
-    position = np.median(points, axis=0) if len(points) > 1 else points[0]
+    position = median(points)  # NumPy's median without its first-call import of numpy.ma
     offset = position - anchor.t
     distance = float(np.linalg.norm(offset))
     unit = offset / distance if distance > 0 else offset
