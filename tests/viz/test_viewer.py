@@ -7,6 +7,7 @@ import json
 import shutil
 import socket
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -134,8 +135,13 @@ def shifted(scene, offset=(20.0, 0.0, 30.0)):
 
 def screenshot(url: str, shot: Path, ready=lambda pixels: pixels.std() > 20) -> np.ndarray:
     """What headless Chromium shows of ``url`` (software WebGL: on two busy cores it can miss a
-    short budget, and points arrive in chunks, so the budget grows until ``ready``)."""
-    for budget_ms in (15_000, 40_000, 90_000):
+    short budget, and points arrive in chunks, so the budget grows until ``ready``).
+
+    The budget is virtual time, which Chromium fast-forwards while it waits: a cold server
+    (the first client of a process builds its panel) can still be sending when all budgets are
+    spent in a second of real time, so each retry also waits in real time first."""
+    for attempt, budget_ms in enumerate((15_000, 40_000, 90_000, 90_000, 90_000)):
+        time.sleep(2.0 * attempt)
         subprocess.run(
             [
                 CHROMIUM, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
