@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from think3d.answers import answer_blocks, parse_choice
+from think3d.answers import ParsedChoice, answer_blocks, parse_choice
 
 BLINK_OPTIONS = {"A": "left", "B": "right"}  # the Multi-view Reasoning options
 
@@ -104,14 +104,16 @@ def test_more_real_world_forms(text, choice):
     ),
     ignore_case=st.booleans(),
 )
-def test_tag_bodies_reads_what_the_lazy_regex_reads(pieces, ignore_case):
+def test_tag_bodies_reads_what_the_innermost_regex_reads(pieces, ignore_case):
+    # A block is a closing tag and the nearest opening before it: the lazy regex whose body
+    # holds no opening tag (on well-formed text, the plain lazy regex).
     import re
 
     from think3d._tags import tag_bodies
 
     text = "".join(pieces)
     flags = re.DOTALL | (re.IGNORECASE if ignore_case else 0)
-    expected = re.findall(r"<answer>\s*(.*?)\s*</answer>", text, flags)
+    expected = re.findall(r"<answer>\s*((?:(?!<answer>).)*?)\s*</answer>", text, flags)
     assert tag_bodies(text, "answer", ignore_case=ignore_case) == expected
 
 
@@ -122,3 +124,26 @@ def test_many_unclosed_tags_are_read_in_linear_time():
 
     assert read_tool_calls(ModelReply(text="<tool_call>" * 90_000), "text", 0) == ()
     assert parse_choice("<answer>" * 90_000, ["A", "B"]).choice is None
+
+
+def test_unclosed_tags_do_not_swallow_the_block_after_them():
+    from think3d.agent.protocols import read_tool_calls
+    from think3d.models.base import ModelReply
+
+    call = '<tool_call>{"name": "render_view", "arguments": {"camera": 2}}</tool_call>'
+    calls = read_tool_calls(ModelReply(text="<tool_call>" * 20_000 + call), "text", 0)
+    assert [c.name for c in calls] == ["render_view"]
+    assert parse_choice("<answer>" * 50_000 + "B</answer>", ["A", "B"]).choice == "B"
+
+
+@pytest.mark.parametrize(
+    "reply",
+    [
+        "<answer>Ｂ</answer>",
+        "<answer>\u200bB\u200b</answer>",
+        "<answer>\ufeff(B)</answer>",
+        "<answer>right</answer>",
+    ],
+)
+def test_what_reads_as_b_is_b(reply):
+    assert parse_choice(reply, {"A": "left", "B": "right"}) == ParsedChoice("B", "tag")

@@ -8,7 +8,7 @@ import os
 import stat
 from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from think3d.errors import InvalidInputError, OutsideRootError
 from think3d.limits import echo
@@ -42,6 +42,52 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
     with atomic_open(path) as handle:
         handle.write(data)
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically, credentials redacted
+    (:func:`~think3d._redact.redact_text`): every text file think3d writes goes through here."""
+    from think3d._redact import redact_text
+
+    atomic_write_bytes(path, redact_text(text).encode("utf-8", "surrogatepass"))
+
+
+def atomic_write_json(path: str | os.PathLike[str], value: Any, indent: int | None = 2) -> None:
+    """Write ``value`` as JSON to ``path`` atomically, every string in it redacted
+    (:func:`~think3d._redact.redact_json`)."""
+    import json
+
+    from think3d._redact import redact_json
+
+    text = json.dumps(redact_json(value), indent=indent, ensure_ascii=False)
+    atomic_write_bytes(path, (text + "\n").encode("utf-8", "surrogatepass"))
+
+
+def writable_folder(path: str | os.PathLike[str], what: str) -> Path:
+    """``path`` as a folder this process can write (made when missing), checked now: a server
+    that saves into it refuses at start-up, not with an error per request later.
+
+    Raises:
+        InvalidInputError: the path is a file or lies under one, or cannot be written; the
+            message names ``what`` (e.g. ``--out``).
+    """
+    import tempfile
+
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except (FileExistsError, NotADirectoryError):
+        raise InvalidInputError(
+            f"{what} {echo(str(folder))}: it is a file or lies under one; name a folder"
+        ) from None
+    except OSError as exc:
+        raise InvalidInputError(
+            f"{what} {echo(str(folder))}: cannot be written ({exc.strerror or exc}); name a "
+            "folder you can write"
+        ) from None
+    return folder
 
 
 def safe_name(text: str, max_length: int = 48) -> str:

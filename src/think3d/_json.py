@@ -9,19 +9,31 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import stat
 from pathlib import Path
 from typing import Any
 
 from think3d.errors import InvalidInputError
+from think3d.limits import plain_json
 
 __all__ = ["parse_json", "read_json", "read_json_value", "read_jsonl"]
 
 
+# A lone surrogate, escaped (``\ud800``) or raw (CESU-8 bytes, which json.loads passes).
+_SURROGATE_TEXT = re.compile(r"\\u[dD][89a-fA-F]|[\ud800-\udfff]")
+_SURROGATE_BYTES = re.compile(rb"\\u[dD][89a-fA-F]|\xed[\xa0-\xbf]")
+
+
 def parse_json(text: str | bytes) -> tuple[Any, str | None]:
-    """``(value, None)``, or ``(None, why)`` when ``text`` is not JSON that Python can hold."""
+    """``(value, None)``, or ``(None, why)`` when ``text`` is not JSON that Python can hold.
+
+    Lone surrogates in strings become U+FFFD (:func:`~think3d.limits.plain_text`): every
+    value read here can be written back as UTF-8."""
     try:
-        return json.loads(text), None
+        value = json.loads(text)
+        pattern = _SURROGATE_BYTES if isinstance(text, bytes | bytearray) else _SURROGATE_TEXT
+        return (plain_json(value) if pattern.search(text) else value), None  # type: ignore[arg-type]
     except json.JSONDecodeError as exc:
         return None, f"{exc.msg} at character {exc.pos}"
     except UnicodeDecodeError:

@@ -16,6 +16,10 @@ models that ignore the format) fall back to documented heuristics:
    anywhere in the reply.
 7. ``none``: nothing found; scorers count it as wrong.
 
+Replies and option texts are read in Unicode's compatibility form (NFKC: a full-width ``Ｂ``
+is ``B``) without invisible format characters (zero-width spaces and joiners, a byte-order
+mark): what a reader sees as the letter B is B (:func:`normalized`).
+
 :func:`read_answer` is the one reader of a final reply: the agent loop records its result as
 the episode's answer and evaluation scores that same result. Without a benchmark it is
 :func:`parse_choice`; with one it reads the strict tag first, then the benchmark's official
@@ -26,6 +30,7 @@ extractor (:mod:`think3d.extractors`), then (BLINK by default) our fallbacks as
 from __future__ import annotations
 
 import re
+import unicodedata
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal, get_args
@@ -42,8 +47,11 @@ __all__ = [
     "ParsedChoice",
     "answer_blocks",
     "lettered",
+    "listed_options",
+    "normalized",
     "offered_letters",
     "parse_choice",
+    "parse_inline_options",
     "read_answer",
 ]
 
@@ -114,6 +122,71 @@ def lettered(texts: Sequence[str]) -> dict[str, str]:
     return {chr(ord("A") + k): text for k, text in enumerate(texts)}
 
 
+def normalized(text: str) -> str:
+    """``text`` as answers are read: NFKC, invisible format characters (Unicode category Cf:
+    zero-width spaces, joiners, the byte-order mark) removed.
+
+    >>> normalized("\\u200bＢ\\u200b")
+    'B'
+    """
+    if text.isascii():
+        return text
+    text = unicodedata.normalize("NFKC", text)
+    return "".join(c for c in text if unicodedata.category(c) != "Cf")
+
+
+_OPTION = re.compile(r"(?:(?<=\s)|^)\(?([A-H])[.)]\s+")
+
+
+def parse_inline_options(question: str) -> dict[str, str]:
+    """Options written in the question (``A. left B. right`` or ``(A) left``), in order."""
+    matches = list(_OPTION.finditer(question))
+    letters = [m.group(1) for m in matches]
+    expected = [chr(ord("A") + k) for k in range(len(letters))]
+    if not matches or letters != expected:
+        return {}
+    options = {}
+    for index, match in enumerate(matches):
+        end = matches[index + 1].start() if index + 1 < len(matches) else len(question)
+        options[match.group(1)] = question[match.end() : end].strip().rstrip(",;")
+    return options
+
+
+def listed_options(prompt: str) -> dict[str, str]:
+    """The options a prompt lists (``(A) left`` / ``A. left``), read from its last lines: the
+    :func:`parse_inline_options` of the longest tail of whole lines that lists A, B, … in order
+    (an instruction line before the options may name letters too: "respond with A, B").
+
+    Linear in the prompt: the option marks are found once, and a tail is valid when its marks
+    run A, B, C, … to the end.
+
+    >>> listed_options("Respond with A or B.\\n(A) left\\n(B) right")
+    {'A': 'left', 'B': 'right'}
+    """
+    marks = list(_OPTION.finditer(prompt))
+    if not marks:
+        return {}
+    # runs_to_end[i]: marks i, i+1, ... are consecutive letters up to the last mark.
+    runs_to_end = [False] * len(marks)
+    runs_to_end[-1] = True
+    for i in range(len(marks) - 2, -1, -1):
+        step = ord(marks[i + 1].group(1)) - ord(marks[i].group(1)) == 1
+        runs_to_end[i] = step and runs_to_end[i + 1]
+    first = 0
+    line_start = 0
+    while True:
+        while first < len(marks) and marks[first].start() < line_start:
+            first += 1
+        if first == len(marks):
+            return {}
+        if marks[first].group(1) == "A" and runs_to_end[first]:
+            return parse_inline_options(prompt[line_start:])
+        newline = prompt.find("\n", line_start)
+        if newline < 0:
+            return {}
+        line_start = newline + 1
+
+
 def answer_blocks(text: str) -> list[str]:
     """The stripped contents of every ``<answer>…</answer>`` block, in order."""
     return tag_bodies(text or "", "answer", ignore_case=True)
@@ -135,9 +208,13 @@ def parse_choice(
         >>> parse_choice("The answer is C.").method
         'phrase'
     """
-    texts = dict(options) if isinstance(options, Mapping) else {k: "" for k in options}
+    texts = (
+        {k: normalized(v) for k, v in options.items()}
+        if isinstance(options, Mapping)
+        else {k: "" for k in options}
+    )
     letters = [letter.upper() for letter in texts]
-    text = text or ""
+    text = normalized(text or "")
     blocks = answer_blocks(text)
     if blocks:
         choice = _letter_in(blocks[-1], letters, texts)

@@ -8,6 +8,9 @@ raise their limit where a user knows better (``load_scene(path, max_points=...)`
 
 from __future__ import annotations
 
+import re
+from typing import Any
+
 __all__ = [
     "ECHO_CHARS",
     "MAX_ARGUMENT_CHARS",
@@ -27,6 +30,8 @@ __all__ = [
     "URL_FETCH_SECONDS",
     "bounded",
     "echo",
+    "plain_json",
+    "plain_text",
 ]
 
 MAX_IMAGE_PIXELS = 50_000_000
@@ -109,3 +114,25 @@ def bounded(value: object, limit: int = ECHO_CHARS) -> object:
     if isinstance(value, str) and len(value) <= limit:
         return value
     return echo(value, limit)
+
+
+_LONE_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def plain_text(text: str) -> str:
+    """``text`` with each lone UTF-16 surrogate (``\\ud800`` is legal JSON, and undecodable
+    command-line bytes arrive as surrogates) replaced by U+FFFD: the one rule where text enters
+    think3d (JSON read from outside, tasks, model replies), so that every later step can encode
+    it as UTF-8 (files, HTTP bodies, logs)."""
+    return _LONE_SURROGATE.sub("\ufffd", text) if _LONE_SURROGATE.search(text) else text
+
+
+def plain_json(value: Any) -> Any:
+    """A parsed JSON value with :func:`plain_text` applied to every string in it."""
+    if isinstance(value, str):
+        return plain_text(value)
+    if isinstance(value, dict):
+        return {plain_json(k): plain_json(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [plain_json(v) for v in value]
+    return value

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from think3d._checks import check_array
-from think3d._io import atomic_open, atomic_write_bytes
+from think3d._io import atomic_open, atomic_write_bytes, atomic_write_json
 from think3d._json import parse_json
 from think3d.errors import InvalidInputError, SceneFileError
 from think3d.limits import MAX_SCENE_BYTES, MAX_SCENE_CAMERAS, MAX_SCENE_POINTS, echo
@@ -426,7 +426,7 @@ class Scene:
             "to world; pixel centers at integer coordinates; cameras numbered from 1",
             "cameras": [camera.to_json(k) for k, camera in enumerate(self.cameras, start=1)],
         }
-        atomic_write_bytes(path, (json.dumps(document, indent=2) + "\n").encode("utf-8"))
+        atomic_write_json(path, document)
         return Path(path)
 
 

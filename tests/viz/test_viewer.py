@@ -379,8 +379,8 @@ def test_ask_from_the_viewer_shows_each_step_and_saves_what_ask_saves(room, room
     try:
         panel = viewer.open_panel()
         with ChatServer(script()) as server:
-            model = f"openai:scripted@{server.base_url}"
-            panel.ask("Where is the red cube?", ["left", "right"], model=model).join(60)
+            viewer.agent_settings = AgentSettings(model=f"openai:scripted@{server.base_url}")
+            panel.ask("Where is the red cube?", ["left", "right"]).join(60)
         assert panel.lines[0].startswith("**model**: Let me look from the right.")
         assert "render_view" in panel.lines[0] and panel.lines[1].startswith(
             "*render_view*: Render 1"
@@ -399,7 +399,8 @@ def test_ask_from_the_viewer_shows_each_step_and_saves_what_ask_saves(room, room
         assert _comparable(viewed) == _comparable(expected)
         # A model that fails: said in the panel, and the viewer goes on serving.
         with ChatServer([error(401)] * 3) as server:
-            panel.ask("Where?", ["left", "right"], model=f"openai:x@{server.base_url}").join(60)
+            viewer.agent_settings = AgentSettings(model=f"openai:x@{server.base_url}")
+            panel.ask("Where?", ["left", "right"]).join(60)
         assert panel.status.content.startswith("**answer: (none)** (model_error") or (
             "error" in panel.status.content
         )

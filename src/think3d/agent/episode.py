@@ -3,7 +3,6 @@ trajectory are built from it, and each image is stored once."""
 
 from __future__ import annotations
 
-import json
 import os
 import uuid
 from collections.abc import Callable, Mapping, Sequence
@@ -14,11 +13,12 @@ from typing import Any, Literal
 import numpy as np
 from PIL import Image
 
-from think3d._io import atomic_write_bytes
+from think3d._io import atomic_write_bytes, atomic_write_json
 from think3d.agent.tool import RenderArgs
 from think3d.answers import ParsedChoice, offered_letters
 from think3d.errors import InvalidInputError
 from think3d.images import ImageInput, encode_image, load_images
+from think3d.limits import plain_text
 from think3d.models.base import ImagePart, ModelReply, ToolCall, Usage
 
 __all__ = [
@@ -85,6 +85,13 @@ class Task:
             isinstance(k, str) and isinstance(v, str) for k, v in self.options.items()
         ):
             raise InvalidInputError("task: options must map letters to option texts")
+        # Text enters here from every front door (a request, a data set, the command line):
+        # lone surrogates become U+FFFD once, so the task can always be written as UTF-8.
+        object.__setattr__(self, "question", plain_text(self.question))
+        object.__setattr__(self, "id", plain_text(self.id))
+        object.__setattr__(
+            self, "options", {plain_text(k): plain_text(v) for k, v in self.options.items()}
+        )
 
     @classmethod
     def from_images(
@@ -267,7 +274,7 @@ class Episode:
         }
         # The JSON last, after its images: a reader never sees a reference to a missing file.
         path = folder / "trajectory.json"
-        atomic_write_bytes(path, (json.dumps(document, indent=2) + "\n").encode("utf-8"))
+        atomic_write_json(path, document)
         return path
 
 

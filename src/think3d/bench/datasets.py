@@ -9,7 +9,6 @@ respected), and otherwise fails with what to download where.
 from __future__ import annotations
 
 import os
-import re
 import zipfile
 from collections import Counter
 from pathlib import Path
@@ -17,7 +16,7 @@ from typing import Any
 
 from think3d._io import inside, safe_name
 from think3d._json import read_jsonl
-from think3d.answers import lettered
+from think3d.answers import lettered, parse_inline_options
 from think3d.bench.samples import Sample, seeded_subset
 from think3d.errors import InvalidInputError, MissingDataError, MissingDependencyError
 from think3d.images import decode_image, save_image
@@ -74,23 +73,6 @@ def mindcube_setting(item_id: str) -> str | None:
     if prefix == "aroundnew":
         return "around"
     return prefix if prefix in ("among", "around", "rotation") else None
-
-
-_OPTION = re.compile(r"(?:(?<=\s)|^)\(?([A-H])[.)]\s+")
-
-
-def parse_inline_options(question: str) -> dict[str, str]:
-    """Options written in the question (``A. left B. right`` or ``(A) left``), in order."""
-    matches = list(_OPTION.finditer(question))
-    letters = [m.group(1) for m in matches]
-    expected = [chr(ord("A") + k) for k in range(len(letters))]
-    if not matches or letters != expected:
-        return {}
-    options = {}
-    for index, match in enumerate(matches):
-        end = matches[index + 1].start() if index + 1 < len(matches) else len(question)
-        options[match.group(1)] = question[match.end() : end].strip().rstrip(",;")
-    return options
 
 
 def dataset_root(benchmark: str, data_dir: str | os.PathLike[str] | None = None) -> Path:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 from think3d._json import read_jsonl
-from think3d.bench.datasets import parse_inline_options
+from think3d.answers import listed_options
 from think3d.errors import InvalidInputError, MissingDependencyError
 from think3d.limits import echo
 
@@ -77,7 +77,7 @@ def _lmms_eval_line(line: dict[str, Any]) -> dict[str, Any]:
     if isinstance(options, list) and options:
         prediction["options"] = options
     elif isinstance(line.get("input"), str):  # 0.7 keeps only the prompt: its listed options
-        listed = _listed_options(line["input"])
+        listed = listed_options(line["input"])
         if listed:
             prediction["options"] = listed
     if isinstance(doc.get("question_type"), str):  # VSI-Bench's task
@@ -94,17 +94,6 @@ def _document(line: dict[str, Any]) -> dict[str, Any]:
     for value in line.values():
         if isinstance(value, dict) and ("id" in value or "idx" in value):
             return value
-    return {}
-
-
-def _listed_options(prompt: str) -> dict[str, str]:
-    """The options a prompt lists (``(A) left`` / ``A. left``), read from its last lines: an
-    instruction line before them may name letters too ("respond with A, B")."""
-    lines = prompt.splitlines()
-    for start in range(len(lines)):
-        options = parse_inline_options("\n".join(lines[start:]))
-        if options:
-            return options
     return {}
 
 

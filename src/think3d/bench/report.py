@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from think3d._io import atomic_write_bytes, safe_name
+from think3d._io import atomic_write_bytes, atomic_write_text, safe_name
 from think3d._json import read_json
 from think3d.answers import offered_letters
 from think3d.bench.paper import MINDCUBE_COMPOSITION_NOTE, compare
@@ -343,7 +343,7 @@ def write_report(
         if not table.rows:
             continue
         sections.append(f"## {benchmark}\n\n{table.markdown(base)}\n")
-        atomic_write_bytes(out / f"{benchmark}.csv", table.csv().encode())
+        atomic_write_text(out / f"{benchmark}.csv", table.csv())
         summary["tables"][benchmark] = table.rows
     sections.append("## Tool use and efficiency\n")
     sections.append(
@@ -386,9 +386,7 @@ def write_report(
                 write_heatmap(
                     group, out / f"heatmap_{stem}.png", f"{name} · {benchmark} · {category}"
                 )
-    atomic_write_bytes(
-        out / "report.md", ("# think3d report\n\n" + "\n".join(sections) + "\n").encode("utf-8")
-    )
+    atomic_write_text(out / "report.md", "# think3d report\n\n" + "\n".join(sections) + "\n")
     return summary
 
 

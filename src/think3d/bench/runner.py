@@ -23,7 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from think3d._io import atomic_write_bytes, safe_name
+from think3d._io import atomic_write_json, safe_name
+from think3d._redact import redact_json
 from think3d.agent import SceneSource, Task, Think3DAgent
 from think3d.agent.episode import Episode, ObservationStep
 from think3d.bench.results import RESULTS, RETRIED, ResultRow, read_results
@@ -64,7 +65,8 @@ class _Appender:
                 handle.write(b"\n")
 
     def append(self, row: ResultRow) -> None:
-        data = (json.dumps(row.to_json(), ensure_ascii=False) + "\n").encode("utf-8")
+        line = json.dumps(redact_json(row.to_json()), ensure_ascii=False)
+        data = (line + "\n").encode("utf-8", "replace")
         # One write per line, fsynced: a crash loses at most the line being written, and a
         # torn line is skipped by read_results (its job runs again).
         with self._lock, self._path.open("ab") as handle:
@@ -115,7 +117,7 @@ def run_eval(
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     if settings is not None:
-        atomic_write_bytes(folder / "config.json", (json.dumps(settings, indent=2) + "\n").encode())
+        atomic_write_json(folder / "config.json", settings)
     done = {row.key for row in read_results(folder) if not row.failed}
     jobs = [EvalJob(s, r) for r in range(runs) for s in samples if (s.id, r) not in done]
     if on_start is not None:

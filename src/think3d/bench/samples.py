@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from think3d._io import atomic_write_bytes
+from think3d._io import atomic_write_json
 from think3d._json import read_json
 from think3d.errors import InvalidInputError
 
@@ -86,7 +85,7 @@ def write_ids(
 ) -> Path:
     """Save a subset's ids (with how they were chosen) as JSON."""
     document = {"description": description, "seed": seed, "ids": [sample.id for sample in samples]}
-    atomic_write_bytes(path, (json.dumps(document, indent=1) + "\n").encode())
+    atomic_write_json(path, document, indent=1)
     return Path(path)
 
 

@@ -75,7 +75,7 @@ def score(
 ) -> None:
     """Re-score model outputs produced anywhere, without running a model; the table is the
     report's (each benchmark's own aggregation)."""
-    from think3d._io import atomic_write_bytes
+    from think3d._io import atomic_write_text
     from think3d.bench.evaluate import rescore
 
     scored = rescore(
@@ -87,7 +87,7 @@ def score(
         source=source,
     )
     target = output_path or predictions.with_suffix(".scored.jsonl")
-    atomic_write_bytes(target, "".join(json.dumps(r) + "\n" for r in scored.lines).encode())
+    atomic_write_text(target, "".join(json.dumps(r) + "\n" for r in scored.lines))
     output.print(f"{benchmark}: {len(scored.rows)} outputs\n")
     output.print(scored.table.markdown(decimals=2))
     methods = sorted(scored.methods.items())

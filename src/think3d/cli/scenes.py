@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -288,25 +289,36 @@ def view(
     out: Annotated[
         Path, typer.Option(help="Where asked episodes are saved (one folder each).")
     ] = Path("runs/view"),
+    token: Annotated[
+        str | None,
+        typer.Option(
+            help="Require ?token=TOKEN in the page's URL (else THINK3D_VIEW_TOKEN); needed "
+            "with a --host beyond loopback."
+        ),
+    ] = None,
 ) -> None:
     """Open an interactive 3D viewer of a scene, an episode or a run's viewpoints (viser)."""
-    from think3d.viz.viewer import Think3DViewer, open_view_inputs
+    from think3d.viz.viewer import Think3DViewer, is_loopback, open_view_inputs
 
     started = time.perf_counter()
+    token = token or os.environ.get("THINK3D_VIEW_TOKEN") or None
+    if not is_loopback(host) and not token:  # before anything is loaded or served
+        raise Think3DError(
+            f"--host {host} exposes the viewer beyond this machine: set --token or "
+            "THINK3D_VIEW_TOKEN (then open the printed URL, which carries ?token=...)"
+        )
     scene_path = paths[0] if paths and len(paths) == 1 and paths[0].suffix == ".npz" else None
     if video is not None or (paths and scene_path is None):
         # Images (or a video): reconstructed through the cache.
         from think3d.images import load_inputs
         from think3d.recon import create_backend
-        from think3d.viz.viewer import progress_server, reconstructed_view_inputs
+        from think3d.viz.viewer import progress_server, reconstructed_view_inputs, viewer_url
 
         _check_inputs(paths, video)
         # The page is up before the reconstruction: it says how it goes, as the terminal does.
-        page = progress_server(host, port)
+        page = progress_server(host, port, token)
         server = page.server
-        output.print(
-            f"think3d viewer on [bold]http://{host}:{server.get_port()}[/] (reconstructing)"
-        )
+        output.print(f"think3d viewer on [bold]{viewer_url(server, token)}[/] (reconstructing)")
         with console.status("loading images") as status:
             images = load_inputs(paths or [], video, frames)
             options = _backend_options(backend, weights, device, preset)
@@ -339,6 +351,7 @@ def view(
         agent_settings=_agent_settings(model, timeout=120.0, backend=None) if model else None,
         out=out,
         server=server,
+        token=token,
     )
     output.print(
         f"think3d viewer on [bold]{viewer.url}[/] ({inputs.scene.num_points:,} points, ready in "

@@ -120,7 +120,10 @@ def serve(
     ] = "answer",
 ) -> None:
     """Serve Think3D(model) as an OpenAI-compatible chat model (lmms-eval, VLMEvalKit, ...)."""
+    from think3d._io import writable_folder
     from think3d.agent.build import build_agent
+
+    writable_folder(out, "--out")  # every request saves there: refuse now, not per request
     from think3d.serve.chat_endpoint import ServeSettings, build_app, served_name
 
     agent = build_agent(

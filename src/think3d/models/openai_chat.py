@@ -18,7 +18,13 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from think3d._json import parse_json
-from think3d._redact import REDACTED, RedactingFilter, redact_text, redact_url
+from think3d._redact import (
+    RedactingFilter,
+    redact_text,
+    redact_url,
+    register_secret,
+    register_url_credentials,
+)
 from think3d.errors import MissingDependencyError, ModelError
 from think3d.limits import MAX_REPLY_CHARS, MAX_TOOL_CALLS, MAX_TURN_TOKENS, echo
 from think3d.models.base import ImagePart, Message, ModelReply, TextPart, ToolCall, Usage
@@ -83,6 +89,9 @@ class OpenAIChatModel:
     ) -> None:
         self.client = client
         self.model = model
+        # Whatever this client sends as a credential is never written down by think3d.
+        register_secret(str(getattr(client, "api_key", "") or ""))
+        register_url_credentials(str(getattr(client, "base_url", "") or ""))
         self.temperature = temperature
         self.max_tokens = max_tokens
         self.retry = retry or RetryPolicy()
@@ -148,7 +157,7 @@ class OpenAIChatModel:
             except openai.APIStatusError as exc:  # 4xx other than 429: not worth retrying
                 # The server's own message says what it refused (an image limit, a context
                 # length): without it a rerun fails the same way, and nobody knows why.
-                detail = _server_message(exc, str(self.client.api_key or ""))
+                detail = _server_message(exc)
                 raise ModelError(
                     f"{self.model}: {_describe(exc)}"
                     + (f": {detail}" if detail else "")
@@ -274,9 +283,10 @@ SERVER_MESSAGE_CHARS = 400
 """Characters of a server's error message kept in a :class:`ModelError` (one line)."""
 
 
-def _server_message(exc: Exception, secret: str = "") -> str:
+def _server_message(exc: Exception) -> str:
     """The message of an HTTP error's body (``{"error": {"message": …}}``, as OpenAI, vLLM and
-    Gemini send it), on one line, bounded, with URL credentials and the API key removed."""
+    Gemini send it), on one line, bounded, with URL credentials and the registered keys removed
+    (:func:`~think3d._redact.redact_text`)."""
     body = getattr(exc, "body", None)
     message: Any = None
     if isinstance(body, dict):
@@ -287,8 +297,6 @@ def _server_message(exc: Exception, secret: str = "") -> str:
     if not isinstance(message, str):
         return ""
     text = " ".join(redact_text(message).split())
-    if len(secret) >= 8:
-        text = text.replace(secret, REDACTED)
     if len(text) > SERVER_MESSAGE_CHARS:
         text = text[: SERVER_MESSAGE_CHARS - 1] + "…"
     return text

@@ -9,10 +9,11 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 
-from think3d._redact import redact_text
+from think3d._redact import redact_text, register_secret, register_url_credentials
 from think3d.errors import InvalidInputError, MissingCredentialsError, MissingDependencyError
 from think3d.limits import MAX_TURN_TOKENS
 from think3d.models.base import Model, ProtocolName
@@ -21,6 +22,7 @@ from think3d.models.retry import RetryPolicy
 __all__ = ["GEMINI_BASE_URL", "ModelSpec", "create_model", "parse_model_spec"]
 
 GEMINI_BASE_URL = "https://generativelanguage.googleapis.com/v1beta/openai/"
+logger = logging.getLogger(__name__)
 _KEY_VARIABLES = {"openai": "OPENAI_API_KEY", "gemini": "GEMINI_API_KEY"}
 
 
@@ -51,18 +53,48 @@ def parse_model_spec(spec: str) -> ModelSpec:
 
 
 def resolve_api_key(spec: ModelSpec, api_key: str | None) -> str:
-    """The key to use; a missing key for a hosted API fails now, before any work."""
+    """The key to send; a missing key for a hosted API fails now, before any work.
+
+    A key goes only where it was meant to go: ``api_key`` (``--api-key``) to the spec's own
+    URL, which the same command names; ``OPENAI_API_KEY`` to OpenAI's API, or to the URL
+    that ``OPENAI_BASE_URL`` names (the pair the openai SDK reads); ``GEMINI_API_KEY`` to
+    Google's endpoint. Any other server gets the placeholder ``EMPTY``: a spec typed
+    anywhere (a page driving the viewer, a config file) never sends the user's keys to a
+    server it names.
+    """
     if spec.backend == "hf":
         return ""
     variable = _KEY_VARIABLES[spec.backend]
-    key = api_key or os.environ.get(variable)
-    hosted = spec.backend == "gemini" or spec.base_url is None
+    hosted = spec.base_url is None or (
+        spec.backend == "gemini" and _same_url(spec.base_url, GEMINI_BASE_URL)
+    )
+    configured = spec.backend == "openai" and _same_url(
+        spec.base_url, os.environ.get("OPENAI_BASE_URL")
+    )
+    key = api_key
+    if not key:
+        environment_key = os.environ.get(variable)
+        if hosted or configured:
+            key = environment_key
+        elif environment_key:
+            logger.info(
+                "%s is not sent to %s (not the URL it is configured for); pass --api-key, or "
+                "set OPENAI_BASE_URL to that URL",
+                variable,
+                redact_text(spec.base_url or ""),
+            )
+    register_secret(key)  # never written down, wherever a server repeats it
+    register_url_credentials(spec.base_url)
     if not key and hosted:
         raise MissingCredentialsError(
             f"model {spec.backend}:{spec.model} needs an API key: pass --api-key or set "
             f"{variable}; for a local server use openai:MODEL@http://localhost:8000/v1"
         )
     return key or "EMPTY"  # local OpenAI-compatible servers accept any key
+
+
+def _same_url(a: str | None, b: str | None) -> bool:
+    return bool(a and b) and a.rstrip("/") == b.rstrip("/")  # type: ignore[union-attr]
 
 
 def create_model(

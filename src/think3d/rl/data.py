@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from think3d._io import atomic_write_bytes
+from think3d._io import atomic_write_text
 from think3d._json import read_jsonl
 from think3d.bench.samples import Sample, seeded_subset, write_ids
 from think3d.errors import InvalidInputError
@@ -84,7 +84,7 @@ def write_rows(
         }
         for s in samples
     ]
-    atomic_write_bytes(path, "".join(json.dumps(r) + "\n" for r in rows).encode("utf-8"))
+    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
     return rows
 
 

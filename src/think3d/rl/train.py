@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from think3d._io import atomic_write_json
 from think3d.agent.protocols import system_prompt, task_layout
 from think3d.agent.toolset import ToolSet
 from think3d.answers import offered_letters
@@ -243,7 +244,7 @@ def train(
     # TRL keeps the metrics in memory only; `think3d rl plot` reads them from this file.
     output = Path(config.output_dir)
     output.mkdir(parents=True, exist_ok=True)
-    (output / "log_history.json").write_text(json.dumps(trainer.state.log_history, indent=1))
+    atomic_write_json(output / "log_history.json", trainer.state.log_history, indent=1)
     clipped = [
         e["completions/clipped_ratio"]
         for e in trainer.state.log_history

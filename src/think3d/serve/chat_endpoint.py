@@ -29,6 +29,7 @@ import base64
 import binascii
 import http.client
 import ipaddress
+import json
 import logging
 import socket
 import time
@@ -42,7 +43,9 @@ from typing import Any
 import anyio
 
 from think3d._json import parse_json
+from think3d._redact import redact_json
 from think3d.agent import Task, Think3DAgent
+from think3d.answers import listed_options
 from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
 from think3d.images import decode_image
 from think3d.limits import (
@@ -94,6 +97,16 @@ class ServeSettings:
             raise InvalidInputError(f"reply: {self.reply!r}; use one of {', '.join(REPLY_MODES)}")
 
 
+class _Response(JSONResponse):
+    """A JSON response written through the one redaction (:func:`~think3d._redact.redact_json`):
+    a backend's message, a model spec or a URL in any body of any status never carries a
+    credential; text that cannot be UTF-8 is replaced, never a crash."""
+
+    def render(self, content: Any) -> bytes:
+        text = json.dumps(redact_json(content), ensure_ascii=False, allow_nan=False)
+        return text.encode("utf-8", "replace")
+
+
 def _error(
     status: int,
     message: str,
@@ -105,7 +118,7 @@ def _error(
     if think3d:
         body["think3d"] = think3d
     headers = {"x-think3d-trajectory": think3d["trajectory"]} if think3d else None
-    return JSONResponse(body, status, headers=headers)
+    return _Response(body, status, headers=headers)
 
 
 def _public_host(url: str, allow_private: bool) -> None:
@@ -250,7 +263,10 @@ def task_from_request(
     question = "\n".join(t for t in texts if t.strip())
     if not question:
         raise InvalidInputError("the request has no question text")
-    task = Task.from_images(images, question)
+    # The options the question lists (a harness writes them inline): the answer is then read
+    # against them, so that a reply naming an option's text serves that option's letter.
+    options = listed_options(question)
+    task = Task.from_images(images, question, options, options_in_question=bool(options))
     return task, images
 
 
@@ -260,7 +276,7 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
     limiter = anyio.CapacityLimiter(max(1, settings.concurrency))
 
     async def models(request: Request) -> JSONResponse:
-        return JSONResponse(
+        return _Response(
             {
                 "object": "list",
                 "data": [{"id": settings.name, "object": "model", "owned_by": "think3d"}],
@@ -315,11 +331,24 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
             episode = await anyio.to_thread.run_sync(
                 lambda: agent.run(task, scene), limiter=limiter
             )
-            await anyio.to_thread.run_sync(lambda: episode.save(folder))
+            # Reading the answer's form parses the request's text: CPU work, off the loop.
+            content = await anyio.to_thread.run_sync(
+                lambda: served_content(episode, settings.reply), limiter=limiter
+            )
         except Exception as exc:  # no episode to save: a one-line JSON error, never a traceback
             logger.exception("an episode failed before it could be saved")
             kind = type(exc).__name__
             return _error(500, f"the episode failed ({kind}: {exc})", "server_error")
+        try:
+            await anyio.to_thread.run_sync(lambda: episode.save(folder))
+        except OSError as exc:  # the trajectory folder cannot be written: said, no traceback
+            logger.error("could not save a trajectory under %s: %s", settings.out, exc)
+            return _error(
+                500,
+                "could not save the trajectory under the server's --out folder "
+                f"({exc.strerror or type(exc).__name__}); the episode ran, its answer is lost",
+                "server_error",
+            )
         saved = {"trajectory": trajectory_id}
         if episode.status == "model_error":  # saved all the same: the trajectory shows why
             return _error(502, f"the backend model failed: {episode.error}", "backend_error", saved)
@@ -327,7 +356,7 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
             return _error(422, f"the episode failed: {episode.error}", "episode_error", saved)
         usage = episode.usage
         headers = {"x-think3d-trajectory": trajectory_id}
-        return JSONResponse(
+        return _Response(
             {
                 "id": f"chatcmpl-think3d-{trajectory_id}",
                 "object": "chat.completion",
@@ -338,7 +367,7 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
                         "index": 0,
                         "message": {
                             "role": "assistant",
-                            "content": served_content(episode, settings.reply),
+                            "content": content,
                         },
                         "finish_reason": "stop",
                     }

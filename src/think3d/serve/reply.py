@@ -10,8 +10,10 @@ So with ``--reply answer`` (the default) the content is the episode's answer alo
   (:func:`requested_form`): a bare letter ("Answer with the option's letter from the given
   choices directly", "respond with A, B"), a letter in parentheses ("answer with (A) or (B)"),
   or a short phrase or number ("using a single word or phrase", "a number");
-* else the body of the final ``<answer>`` tag; else the letter the episode read; else the
-  final text (nothing was recognised as an answer).
+* else, for a multiple-choice answer, the letter the episode read (a full-width ``Ｂ``, a
+  letter between zero-width spaces and the option's own text read as its letter; the options
+  a question lists are the task's options); for a phrase, the body of the final ``<answer>``
+  tag; else the final text (nothing was recognised as an answer).
 
 ``--reply full`` sends the whole final text. The trajectory, the ``think3d`` field and the
 header keep everything either way. The harness's instruction itself stays in the question the
@@ -25,7 +27,7 @@ import re
 from typing import Literal, get_args
 
 from think3d.agent.episode import Episode
-from think3d.answers import answer_blocks
+from think3d.answers import answer_blocks, normalized
 
 __all__ = ["REPLY_MODES", "AnswerForm", "ReplyMode", "requested_form", "served_content"]
 
@@ -34,22 +36,28 @@ REPLY_MODES: tuple[ReplyMode, ...] = get_args(ReplyMode)
 AnswerForm = Literal["letter", "parenthesized", "phrase"]
 
 # The instructions harnesses write, as they write them (lmms-eval's BLINK pre-prompt and
-# VSI-Bench post-prompts, VLMEvalKit's and MindCube's), matched case-insensitively.
+# VSI-Bench post-prompts, VLMEvalKit's and MindCube's), matched case-insensitively. Every run
+# is bounded ({0,12} letters after "answer", {1,8} spaces): the request's text is anyone's,
+# and an unbounded run after a word that repeats (a 120 kB question without spaces) makes a
+# regex scan quadratic.
+_VERB = r"(?:answer|respond|reply)\w{0,12}"
+_SPACE = r"\s{1,8}"
+_GAP = r"\s{0,8}"
 _PARENTHESIZED = re.compile(
-    r"(?:answer|respond|reply)\w*\b[^.\n]{0,40}?\(\s*[A-Z]\s*\)(?:\s*(?:,|or)\s*\(\s*[A-Z]\s*\))+",
+    rf"{_VERB}\b[^.\n]{{0,40}}?\({_GAP}[A-Z]{_GAP}\)(?:{_GAP}(?:,|or){_GAP}\({_GAP}[A-Z]{_GAP}\))+",
     re.IGNORECASE,
 )
 _LETTER = re.compile(
-    r"(?:answer|respond|reply)\w*\s+(?:only\s+)?with\s+(?:the\s+|a\s+|one\s+)?"
-    r"(?:option'?s?\s+|choice'?s?\s+|correct\s+)?letter"
-    r"|(?:respond|answer|reply)\w*\s+with\s+[A-Z](?:\s*,\s*[A-Z])*(?:,?\s*(?:or|and)\s*[A-Z])?"
-    r"\s+without"
-    r"|(?:only|just)\s+(?:give|output|return|provide)\s+the\s+(?:option\s+)?letter",
+    rf"{_VERB}{_SPACE}(?:only{_SPACE})?with{_SPACE}(?:the{_SPACE}|a{_SPACE}|one{_SPACE})?"
+    rf"(?:option'?s?{_SPACE}|choice'?s?{_SPACE}|correct{_SPACE})?letter"
+    rf"|{_VERB}{_SPACE}with{_SPACE}[A-Z](?:{_GAP},{_GAP}[A-Z]){{0,25}}"
+    rf"(?:,?{_GAP}(?:or|and){_GAP}[A-Z])?{_SPACE}without"
+    rf"|(?:only|just){_SPACE}(?:give|output|return|provide){_SPACE}the{_SPACE}(?:option{_SPACE})?letter",
     re.IGNORECASE,
 )
 _PHRASE = re.compile(
-    r"single\s+word\s+or\s+phrase|(?:answer|respond)\w*\s+with\s+(?:a|one)\s+(?:single\s+)?"
-    r"(?:number|numerical\s+value|integer|word)",
+    rf"single{_SPACE}word{_SPACE}or{_SPACE}phrase|(?:answer|respond)\w{{0,12}}{_SPACE}with{_SPACE}"
+    rf"(?:a|one){_SPACE}(?:single{_SPACE})?(?:number|numerical{_SPACE}value|integer|word)",
     re.IGNORECASE,
 )
 
@@ -81,15 +89,14 @@ def served_content(episode: Episode, mode: ReplyMode = "answer") -> str:
     if mode == "full":
         return final
     choice = episode.answer.choice if episode.answer is not None else None
-    blocks = [block.strip() for block in answer_blocks(final) if block.strip()]
-    body = blocks[-1] if blocks else None
     form = requested_form(episode.task.question)
-    if form == "letter" and choice is not None:
-        return choice
-    if form == "parenthesized" and choice is not None:
-        return f"({choice})"
-    if body is not None:
-        return body
     if choice is not None and form != "phrase":
+        # The letter the episode read (a full-width "Ｂ", "B" between zero-width spaces or the
+        # option's text all read as B), in the asked form: what the harness compares.
+        return f"({choice})" if form == "parenthesized" else choice
+    blocks = [block for block in (normalized(b).strip() for b in answer_blocks(final)) if block]
+    if blocks:
+        return blocks[-1]
+    if choice is not None:
         return choice
     return final

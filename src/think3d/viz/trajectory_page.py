@@ -8,7 +8,7 @@ import json
 import os
 from pathlib import Path
 
-from think3d._io import atomic_write_bytes
+from think3d._io import atomic_write_text
 from think3d.agent.trajectory import TrajectoryImage, TrajectoryStep, load_trajectory
 
 __all__ = ["trajectory_html", "write_trajectory_page"]
@@ -139,5 +139,5 @@ def write_trajectory_page(
         if output
         else (source if source.is_dir() else source.parent) / ("trajectory.html")
     )
-    atomic_write_bytes(target, trajectory_html(source).encode("utf-8"))
+    atomic_write_text(target, trajectory_html(source))
     return target

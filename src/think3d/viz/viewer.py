@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from think3d._checks import is_number
+from think3d._redact import redact_text
 from think3d.agent.tool import (
     RENDER_SIZE,
     RENDER_VIEW,
@@ -59,6 +60,9 @@ __all__ = [
     "reconstructed_view_inputs",
     "run_views",
 ]
+
+MAX_ASKING = 2
+"""Episodes the viewer's Ask runs at once, over all tabs (one per tab)."""
 
 _INPUT_COLOR = (40, 90, 200)
 _ANCHOR_COLOR = (230, 140, 0)
@@ -124,6 +128,27 @@ def episode_views(trajectory: Trajectory) -> list[EpisodeView]:
     return views
 
 
+# Links and images need brackets, code spans backticks; emphasis is only formatting.
+_MARKDOWN_SPECIAL = frozenset("\\`[]")
+_HTML_SPECIAL = {"<": "&lt;", ">": "&gt;", "&": "&amp;", '"': "&quot;", "'": "&#39;"}
+
+
+def plain(text: object) -> str:
+    """``text`` as markdown that shows it literally: viser renders raw HTML in markdown, so a
+    task id or a model reply holding ``<img src=…>`` (or markdown's ``![](…)``) would make the
+    browser fetch a URL. HTML's specials become entities, markdown's link, image and code
+    brackets are backslash-escaped; everything from data or a model is shown through here."""
+    out = []
+    for character in str(text):
+        if character in _HTML_SPECIAL:
+            out.append(_HTML_SPECIAL[character])
+        elif character in _MARKDOWN_SPECIAL:
+            out.append("\\" + character)
+        else:
+            out.append(character)
+    return "".join(out)
+
+
 def _wxyz(camera: Camera) -> np.ndarray:
     viser = _viser()
     return viser.transforms.SO3.from_matrix(camera.R).wxyz
@@ -172,14 +197,41 @@ class ViewerCamera:
         target.near = self.near
 
 
+_FRAMED_VIEWS = 256
+"""Viewpoints the first frame makes room for (a run can hold thousands: its first ones)."""
+
+
 def initial_camera(
-    scene: Scene, tool: ToolSpec = RENDER_VIEW, size: int = RENDER_SIZE
+    scene: Scene,
+    tool: ToolSpec = RENDER_VIEW,
+    size: int = RENDER_SIZE,
+    include: Sequence[np.ndarray] = (),
+    margin: float = 0.0,
 ) -> ViewerCamera:
-    """The viewer's first frame: :data:`INITIAL_VIEW` as the render tool makes it."""
+    """The viewer's first frame: :data:`INITIAL_VIEW` as the render tool makes it, backed off
+    along its axis until every point of ``include`` (an episode's viewpoints), with ``margin``
+    around it, lies in front of the camera within 90 % of its vertical half field of view in
+    every direction."""
     args = INITIAL_VIEW
     view = make_view(scene, args.camera, args.mode, args.azimuth, args.elevation, size,
                      view_options=tool.view_options)  # fmt: skip
-    return ViewerCamera.of(view.camera, view.near, scene)
+    camera = view.camera
+    if len(include):
+        local = camera.world_to_camera(np.asarray(include, dtype=np.float64).reshape(-1, 3))
+        # Within the cone of the vertical field of view: inside the frame for any window
+        # at least as wide as it is tall (the browser's aspect is not known here).
+        tan_half = 0.9 * camera.height / 2 / camera.K[1, 1]
+        # Moved back by d, a point's depth is z + d: it fits when r + margin <= tan * (z + d).
+        needed = (np.hypot(local[:, 0], local[:, 1]) + margin) / tan_half - local[:, 2]
+        needed = np.maximum(needed, margin - local[:, 2])  # and in front of the camera
+        back = float(max(0.0, needed.max()))
+        if back > 0:
+            camera = replace(camera, t=camera.t - camera.forward * back)
+            # The cutaway plane stays where it was in the world, but never cuts a viewpoint.
+            nearest = float(local[:, 2].min()) + back - margin
+            near = min((view.near or 0.0) + back, nearest) if view.near else None
+            return ViewerCamera.of(camera, max(near, 1e-3) if near else None, scene)
+    return ViewerCamera.of(camera, view.near, scene)
 
 
 @dataclass
@@ -198,7 +250,7 @@ class ToolPanel:
         viewer, gui = self.viewer, self.gui
         scene = viewer.scene
         gui.add_markdown(
-            f"**{viewer.title}** · {scene.num_points:,} points, {scene.num_cameras} cameras"
+            f"**{plain(viewer.title)}** · {scene.num_points:,} points, {scene.num_cameras} cameras"
         )
         with gui.add_folder("render_view"):
             first, _ = render_tool_view(viewer.tool, scene, INITIAL_VIEW, 1, viewer.render_size)
@@ -242,45 +294,78 @@ class ToolPanel:
         gui = self.gui
         settings = self.viewer.agent_settings
         with gui.add_folder("ask"):
-            self.model = gui.add_text("model", settings.model if settings else "")
+            # The model is the one `think3d view --model` named, shown, never typed: a field
+            # that any page driving this viewer could fill would send the user's API keys to
+            # whatever server it names.
+            named = plain(settings.model) if settings else "none: start think3d view with --model"
+            gui.add_markdown(f"model: {named}")
             self.question = gui.add_text("question", "", multiline=True)
             self.options = gui.add_text("options", "", hint="comma-separated, lettered A, B, ...")
-            button = gui.add_button("Ask")
+            button = gui.add_button("Ask", disabled=settings is None)
             self.status = gui.add_markdown("")
             self.log = gui.add_markdown("")
             self.seen = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="the agent's view",
                                       visible=False)  # fmt: skip
         button.on_click(lambda _event: self.ask())
         self.lines: list[str] = []
+        self.asking: threading.Thread | None = None
 
     def ask(
         self,
         question: str | None = None,
         options: Sequence[str] | None = None,
         model: str | None = None,
-    ) -> threading.Thread:
-        """Run the agent ``think3d ask`` runs on this scene, in a worker thread: each step shows
-        in the panel as it happens (text, tool calls, renders, with their frustums in the 3D
-        view), the trajectory is saved under the viewer's ``out`` like ``ask``'s. A failure
-        shows in the panel; the viewer keeps serving. The thread is returned (tests wait)."""
+    ) -> threading.Thread | None:
+        """Run the agent ``think3d ask`` runs on this scene with the viewer's model
+        (:attr:`Think3DViewer.agent_settings`), in a worker thread: each step shows in the panel
+        as it happens (text, tool calls, renders, with their frustums in the 3D view), the
+        trajectory is saved under the viewer's ``out`` like ``ask``'s. A failure shows in the
+        panel; the viewer keeps serving. One episode at a time per panel and at most
+        :data:`MAX_ASKING` in the whole viewer: a further click is refused in the panel
+        (``None`` is returned). The thread is returned (tests wait).
+
+        ``model`` is deprecated (the viewer asks only its configured model): set
+        ``agent_settings`` instead.
+        """
         from think3d.agent.build import AgentSettings, ask_question
         from think3d.viz.trajectory_page import write_trajectory_page
 
         viewer = self.viewer
+        if model is not None:
+            import warnings
+
+            warnings.warn(
+                "ToolPanel.ask(model=...) is deprecated and will be removed in 0.next+1: the "
+                "viewer asks the model of Think3DViewer.agent_settings (think3d view --model)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+        settings = viewer.agent_settings
+        if model is not None:
+            settings = replace(settings or AgentSettings(model=model), model=model)
+        if settings is None:
+            self.status.content = "no model: start think3d view with --model to ask"
+            return None
+        if self.asking is not None and self.asking.is_alive():
+            self.status.content = "an episode is running in this tab; wait for its answer"
+            return None
+        if not viewer.asking.acquire(blocking=False):
+            self.status.content = (
+                f"{MAX_ASKING} episodes are running in this viewer; ask again when one ends"
+            )
+            return None
         question = self.question.value if question is None else question
         if options is None:
             options = [o.strip() for o in self.options.value.split(",") if o.strip()]
-        model = (model or self.model.value).strip()
         self.lines = []
         self.log.content = ""
 
         def work() -> None:
             try:
-                base = viewer.agent_settings or AgentSettings(model=model)
-                settings = replace(base, model=model, backend=None)
-                self.status.content = f"asking {model} ..."
+                chosen = replace(settings, backend=None)
+                self.status.content = f"asking {plain(chosen.model)} ..."
                 episode = ask_question(
-                    settings, question, list(options), images=viewer.task_images(),
+                    chosen, question, list(options), images=viewer.task_images(),
                     scene=viewer.scene, on_step=self._show_step,
                 )  # fmt: skip
                 folder = viewer.out / f"{time.strftime('%Y%m%d-%H%M%S')}-{episode.task.id}"
@@ -288,29 +373,35 @@ class ToolPanel:
                 write_trajectory_page(folder)
                 choice = episode.answer.choice if episode.answer else None
                 self.status.content = (
-                    f"**answer: {choice or '(none)'}** ({episode.status}, "
-                    f"{len(episode.renders)} renders); saved {folder}"
+                    f"**answer: {plain(choice or '(none)')}** ({episode.status}, "
+                    f"{len(episode.renders)} renders); saved {plain(folder)}"
                 )
                 if episode.error:
-                    self.status.content += f"\n\nerror: {episode.error}"
+                    self.status.content += f"\n\nerror: {plain(redact_text(episode.error))}"
                 self.folder = folder
             except Exception as exc:  # a bad key, an unknown model: said here, never a crash
-                self.status.content = f"error: {exc}"
+                self.status.content = f"error: {plain(redact_text(str(exc)))}"
+            finally:
+                viewer.asking.release()
 
         thread = threading.Thread(target=work, daemon=True, name="think3d-ask")
+        self.asking = thread
         thread.start()
         return thread
 
     def _show_step(self, step: Any) -> None:
-        """One step of the live episode, in the panel (and a render's frustum in 3D)."""
+        """One step of the live episode, in the panel (and a render's frustum in 3D); every
+        text is shown as text (:func:`plain`)."""
         from think3d.agent.episode import ModelStep, ObservationStep
         from think3d.images import decode_image
 
         if isinstance(step, ModelStep):
-            calls = "".join(f"\n  → `{c.name}({c.arguments[:200]})`" for c in step.tool_calls)
-            self.lines.append(f"**model**: {step.reply.text[:600]}{calls}")
+            calls = "".join(
+                f"\n  → {plain(c.name)}({plain(c.arguments[:200])})" for c in step.tool_calls
+            )
+            self.lines.append(f"**model**: {plain(step.reply.text[:600])}{calls}")
         elif isinstance(step, ObservationStep):
-            self.lines.append(f"*{step.tool}*: {step.text[:400]}")
+            self.lines.append(f"*{plain(step.tool)}*: {plain(step.text[:400])}")
             if step.image is not None:
                 self.seen.image = decode_image(step.image.data)
                 self.seen.visible = True
@@ -322,7 +413,7 @@ class ToolPanel:
                     f"/asked/{number}", camera, _RENDER_COLOR, None, self.scene_api
                 )
         else:
-            self.lines.append(f"*think3d*: {getattr(step, 'text', '')[:300]}")
+            self.lines.append(f"*think3d*: {plain(getattr(step, 'text', '')[:300])}")
         self.log.content = "\n\n".join(self.lines)
 
     def arguments(self) -> RenderArgs:
@@ -433,16 +524,24 @@ class Think3DViewer:
     agent_settings: AgentSettings | None = None
     out: Path = Path("runs/view")
     server: Any = None
+    token: str | None = None
     handles: dict[str, Any] = field(default_factory=dict)
     panels: dict[int, ToolPanel] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        viser = _viser()
         if self.server is None:  # else one already serving (a reconstruction's progress)
-            self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+            self.server = serve_viewer(self.host, self.port, self.token)
+        self.asking = threading.BoundedSemaphore(MAX_ASKING)
         self.size = max(float(self.scene.radius) * 0.08, 1e-3)
         self.server.scene.set_up_direction(tuple(float(v) for v in gravity_up(self.scene)))
-        self.initial = initial_camera(self.scene, self.tool, self.render_size)
+        # With an episode, the first frame holds every viewpoint the agent used too.
+        centers = [
+            tool_view_camera(self.tool, self.scene, view.args, self.render_size).t
+            for view in self.views[:_FRAMED_VIEWS]
+        ]
+        self.initial = initial_camera(
+            self.scene, self.tool, self.render_size, include=centers, margin=2 * self.size
+        )
         self.initial.apply(self.server.initial_camera)
         self._thumbnails: dict[int, np.ndarray] = {}
         self._add_scene()
@@ -456,6 +555,8 @@ class Think3DViewer:
         self.server.on_client_disconnect(lambda client: self.panels.pop(client.client_id, None))
 
     def _connect(self, client: Any) -> None:
+        if client.client_id in getattr(self.server, "_think3d_refused", ()):
+            return  # refused at the handshake (foreign origin, no token): no panel, no scene
         self.initial.apply(client.camera)
         self.panels[client.client_id] = ToolPanel(self, client.gui, client.scene, client)
 
@@ -465,7 +566,8 @@ class Think3DViewer:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.server.get_port()}"
+        """The page's address (with ``?token=…`` when the viewer needs one)."""
+        return viewer_url(self.server, self.token)
 
     def task_images(self) -> list[np.ndarray]:
         """The images a question is asked about: the input photos, else each camera's view of
@@ -643,11 +745,97 @@ class ProgressPage:
             self.line.content = f"**think3d**: reconstructing the scene: {stage} ..."
 
 
-def progress_server(host: str, port: int) -> ProgressPage:
-    """The page of a reconstruction in progress on ``host``:``port``."""
+def progress_server(host: str, port: int, token: str | None = None) -> ProgressPage:
+    """The page of a reconstruction in progress on ``host``:``port`` (guarded as
+    :func:`serve_viewer` guards)."""
+    server = serve_viewer(host, port, token)
+    return ProgressPage(server, server.gui.add_markdown("**think3d**: reconstructing the scene"))
+
+
+_LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether binding ``host`` serves this machine only (127.0.0.0/8, ``localhost``, ``::1``)."""
+    import ipaddress
+
+    if host in _LOOPBACK_HOSTS:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def serve_viewer(host: str, port: int, token: str | None = None) -> Any:
+    """A viser server on ``host``:``port`` whose websocket (all a page reads and drives)
+    takes only connections from its own pages:
+
+    * a browser connection whose ``Origin`` is not this server's own page (loopback names of
+      this port) is refused: any web page the user opens could otherwise drive the viewer and
+      read the scene (cross-site websocket hijacking);
+    * with ``token`` (required when ``host`` is not loopback, as for ``think3d mcp``), a
+      connection must carry ``?token=TOKEN`` (open :func:`viewer_url`), compared in constant
+      time.
+
+    Raises:
+        InvalidInputError: ``host`` is not loopback and no token is given.
+    """
+    if not is_loopback(host) and not token:
+        raise InvalidInputError(
+            f"--host {host} exposes the viewer beyond this machine: set --token or "
+            "THINK3D_VIEW_TOKEN (then open the printed URL with ?token=...)"
+        )
     viser = _viser()
     server = viser.ViserServer(host=host, port=port, verbose=False)
-    return ProgressPage(server, server.gui.add_markdown("**think3d**: reconstructing the scene"))
+    refused: set[int] = set()
+    server._think3d_refused = refused  # read by Think3DViewer._connect
+    sockets = server._websock_server  # viser 1.1: its websocket layer (pinned in pyproject)
+
+    async def guard(connection: Any) -> None:
+        live = sockets._live_connections.get(connection.client_id)
+        request = getattr(live, "request", None)
+        if request is None:
+            return
+        if not _connection_allowed(request, server.get_port(), host, token):
+            refused.add(connection.client_id)
+            await live.close(1008, "refused: not this viewer's page (origin or token)")
+
+    # First of the connect callbacks (viser builds a client's handle in a later one), and
+    # awaited before the connection's messages are read: a refused client never acts.
+    sockets._client_connect_cb.insert(0, guard)
+    return server
+
+
+def _connection_allowed(request: Any, port: int, host: str, token: str | None) -> bool:
+    """Whether a websocket handshake comes from this viewer's own page (see serve_viewer)."""
+    import hmac
+    from urllib.parse import parse_qs, urlsplit
+
+    if token:
+        given = parse_qs(urlsplit(request.path).query).get("token", [""])[0]
+        if not hmac.compare_digest(given.encode(), token.encode()):
+            return False
+    origin = request.headers.get("Origin")
+    if origin is None:  # not a browser: a browser always sends one on a websocket
+        return True
+    try:
+        parts = urlsplit(origin)
+        origin_port = parts.port or {"http": 80, "https": 443}.get(parts.scheme)
+    except ValueError:
+        return False
+    if parts.scheme not in ("http", "https") or origin_port != port:
+        return False
+    if token:  # the page of this port, under whatever name the machine has: the token says so
+        return True
+    return (parts.hostname or "") in {*_LOOPBACK_HOSTS, host}
+
+
+def viewer_url(server: Any, token: str | None = None) -> str:
+    """The address to open: ``http://host:port`` (``?token=…`` with a token)."""
+    host = server.get_host()
+    shown = f"[{host}]" if ":" in host else host
+    return f"http://{shown}:{server.get_port()}" + (f"/?token={token}" if token else "")
 
 
 def reconstructed_view_inputs(
