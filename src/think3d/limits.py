@@ -15,6 +15,7 @@ __all__ = [
     "ECHO_CHARS",
     "MAX_ARGUMENT_CHARS",
     "MAX_IMAGE_PIXELS",
+    "MAX_NAMED_POINTS",
     "MAX_RECORD_NUMBER",
     "MAX_RENDER_SIDE",
     "MAX_REPLY_CHARS",
@@ -81,6 +82,9 @@ round as the authors' code does. The one default of evaluation, serving, ``ask``
 MAX_RECORD_NUMBER = 10**15
 """The largest magnitude of a number read from a record (seconds, token counts, run numbers,
 steps): far beyond any real run, and small enough that every mean and sum stays a float."""
+
+MAX_NAMED_POINTS = 100
+"""Named points (``locate``'s P1, P2, …) kept per episode or MCP scene; the oldest go first."""
 
 MAX_TOOL_CALLS = 16
 """Tool calls read from one model reply; later ones are dropped."""

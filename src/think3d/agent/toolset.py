@@ -38,7 +38,7 @@ from think3d.agent.tool import (
     validate_arguments,
 )
 from think3d.errors import InvalidInputError
-from think3d.limits import MAX_ARGUMENT_CHARS, echo
+from think3d.limits import MAX_ARGUMENT_CHARS, MAX_NAMED_POINTS, echo
 from think3d.render import RenderOptions
 from think3d.scene import Scene
 from think3d.spatial import (
@@ -130,22 +130,28 @@ class ToolOutput:
 @dataclass
 class PointBook:
     """The named points of one episode (of one scene id in MCP), in the order ``locate``
-    found them: P1, P2, …"""
+    found them: P1, P2, … At most :data:`~think3d.limits.MAX_NAMED_POINTS` are kept (a long
+    MCP session's oldest go first; names are never reused), so that what a map draws and an
+    error lists stays bounded."""
 
     points: list[LocatedPoint] = field(default_factory=list)
+    named: int = 0  # points ever named: the next is P{named + 1}
 
     def next_name(self) -> str:
-        return f"P{len(self.points) + 1}"
+        return f"P{max(self.named, len(self.points)) + 1}"
 
     def add(self, point: LocatedPoint) -> None:
+        self.named = max(self.named, len(self.points)) + 1
         self.points.append(point)
+        del self.points[:-MAX_NAMED_POINTS]
 
     def place(self, scene: Scene, reference: str) -> Place:
         """The place ``reference`` names: ``"P2"``, a point's label (the latest point with it),
         or ``"camera 3"``.
 
         Raises:
-            InvalidInputError: the name fits nothing (the message lists what does).
+            InvalidInputError: the name fits nothing (the message lists what does: the
+                latest :data:`LISTED_PLACES` points).
         """
         text = reference.strip()
         camera = re.fullmatch(r"(?:camera|cam)\s*#?\s*(\d{1,6})", text, flags=re.IGNORECASE)
@@ -163,12 +169,19 @@ class PointBook:
         for point in reversed(self.points):
             if point.label is not None and point.label.lower() == text.lower():
                 return Place.of_point(point)
-        names = [p.point + (f" ({p.label})" if p.label else "") for p in self.points]
+        latest = self.points[-LISTED_PLACES:]
+        names = [p.point + (f" ({p.label[:40]})" if p.label else "") for p in latest]
         known = ", ".join(names) if names else "none yet (call locate first)"
+        if len(self.points) > len(latest):
+            known = f"{known} and {len(self.points) - len(latest)} earlier"
         raise InvalidInputError(
             f"unknown place {echo(reference)}: name a located point ({known}) or a camera "
             f"('camera 1' to 'camera {scene.num_cameras}')"
         )
+
+
+LISTED_PLACES = 10
+"""Named points an unknown-place error lists (the latest ones)."""
 
 
 @dataclass

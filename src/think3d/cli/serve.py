@@ -48,13 +48,22 @@ def mcp(
     ] = None,
 ) -> None:
     """Serve the 3D toolkit (reconstruct, render_view, ...) to MCP clients (Claude, Cursor, ...)."""
-    from think3d.serve.mcp_tools import SceneStore, bearer_guard, build_mcp_server, default_roots
+    from think3d.serve.mcp_tools import (
+        SceneStore,
+        bearer_guard,
+        build_mcp_server,
+        default_roots,
+        run_stdio,
+        whole_bodies,
+    )
     from think3d.threads import current_threads
 
     store = SceneStore(roots=default_roots(root), threads=current_threads())
     server = build_mcp_server(store)
     if not http:
-        server.run("stdio")
+        import anyio
+
+        anyio.run(run_stdio, server)
         return
     import uvicorn
 
@@ -65,7 +74,7 @@ def mcp(
             f"--host {host} exposes the server beyond this machine: set --token or "
             "THINK3D_MCP_TOKEN (clients then send 'Authorization: Bearer TOKEN')"
         )
-    app = server.streamable_http_app(host=host)
+    app = whole_bodies(server.streamable_http_app(host=host))
     if secret:
         app = bearer_guard(app, secret)
     roots = ", ".join(map(str, store.roots))

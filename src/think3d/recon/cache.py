@@ -6,7 +6,9 @@ rename), so two processes writing one key race harmlessly. A file entry that fai
 (damaged, a bad ``format_version``) or whose stored key differs is deleted and rebuilt, never
 returned. The cache removes only regular files at its own entry paths: a folder or a link in an
 entry's place is something it did not write, so it is neither read nor removed (the scene is
-then used uncached, with a warning). A cache that cannot be written (read-only, disk full)
+then used uncached, with a warning); the same holds for a link in place of the ``scenes``
+folder or one of its shard folders, which would lead the cache's reads and deletions outside
+its root. A cache that cannot be written (read-only, disk full)
 costs only the caching: the finished reconstruction is returned uncached, with a warning.
 """
 
@@ -83,9 +85,43 @@ class SceneCache:
             raise InvalidInputError(f"cache key {echo(key)}: not a SHA-256 hex digest")
         return self.root / "scenes" / key[:2] / f"{key}.npz"
 
+    def _linked_folder(self, key: str) -> Path | None:
+        """The first of the entry's folders under the root that is a link (not the cache's
+        own folder: it may lead anywhere), or ``None``."""
+        for folder in (self.root / "scenes", self.root / "scenes" / key[:2]):
+            if folder.is_symlink():
+                return folder
+        return None
+
+    def entries(self) -> list[Path]:
+        """The entry files the cache holds (newest first): regular files in real folders, never
+        through a link; a dangling link, a loop or an unreadable folder is skipped."""
+        found: list[tuple[float, Path]] = []
+        scenes = self.root / "scenes"
+        if scenes.is_symlink():
+            return []
+        try:
+            shards = [e for e in os.scandir(scenes) if e.is_dir(follow_symlinks=False)]
+        except OSError:
+            return []
+        for shard in shards:
+            try:
+                with os.scandir(shard.path) as files:
+                    for entry in files:
+                        if entry.name.endswith(".npz") and entry.is_file(follow_symlinks=False):
+                            found.append((entry.stat(follow_symlinks=False).st_mtime,
+                                          Path(entry.path)))  # fmt: skip
+            except OSError:
+                continue
+        return [path for _, path in sorted(found, key=lambda item: item[0], reverse=True)]
+
     def get(self, key: str) -> Scene | None:
         """The cached scene, or ``None`` when absent or unreadable (such an entry is removed)."""
         path = self.path(key)
+        linked = self._linked_folder(key)
+        if linked is not None:
+            logger.warning("ignoring the cache entry under %s: the folder is a link", linked)
+            return None
         if not path.exists() and not path.is_symlink():
             return None
         if path.is_symlink() or not path.is_file():
@@ -109,6 +145,10 @@ class SceneCache:
         """
         stored = scene.with_source({**scene.source, "cache_key": key})
         path = self.path(key)
+        linked = self._linked_folder(key)
+        if linked is not None:
+            logger.warning("not caching under %s: the folder is a link", linked)
+            return stored
         if path.is_symlink() or (path.exists() and not path.is_file()):
             logger.warning("not caching over %s: not a regular file the cache wrote", path)
             return stored

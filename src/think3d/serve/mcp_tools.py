@@ -42,7 +42,7 @@ from think3d.errors import (
     Think3DError,
 )
 from think3d.images import decode_image, encode_image, sample_video_frames
-from think3d.limits import MAX_REQUEST_IMAGES, MAX_REQUEST_PIXELS, echo
+from think3d.limits import MAX_REQUEST_BYTES, MAX_REQUEST_IMAGES, MAX_REQUEST_PIXELS, echo
 from think3d.recon.base import STAGES, BackendOptions, BackendPool, default_backend
 from think3d.recon.cache import SceneCache
 from think3d.scene import Scene, load_scene
@@ -57,7 +57,14 @@ except ImportError as exc:  # the CLI imports this module only for `think3d mcp`
         "think3d mcp needs the MCP SDK: pip install 'think3d[serve]'"
     ) from exc
 
-__all__ = ["SPATIAL_TOOLS", "SceneStore", "build_mcp_server"]
+__all__ = [
+    "SPATIAL_TOOLS",
+    "SceneStore",
+    "build_mcp_server",
+    "malformed_request_reply",
+    "run_stdio",
+    "whole_bodies",
+]
 
 SPATIAL_TOOLS = ToolSet(TOOL_SETS["spatial"])
 """What MCP serves: every tool, each taking the ``scene_id`` as ``render_view`` does."""
@@ -162,10 +169,7 @@ class SceneStore:
 
     def cached_ids(self) -> list[str]:
         """The scene ids the reconstruction cache holds (newest first)."""
-        files = sorted(
-            self.cache.root.glob("scenes/*/*.npz"), key=lambda f: f.stat().st_mtime, reverse=True
-        )
-        return [f.stem for f in files]
+        return [f.stem for f in self.cache.entries()]
 
     def point_book(self, scene_id: str) -> PointBook:
         """The named points of a scene (P1, P2, ...), for the server's life."""
@@ -460,3 +464,178 @@ def bearer_guard(app: Any, token: str) -> Any:
         await app(scope, receive, send)
 
     return guarded
+
+
+# -- transports: what the SDK leaves unanswered or logs as a crash -------------------------------
+
+_INVALID_REQUEST, _PARSE_ERROR, _INVALID_PARAMS = -32600, -32700, -32602
+
+
+def malformed_request_reply(line: str) -> dict[str, Any] | None:
+    """The JSON-RPC error reply for a line the SDK would drop without an answer (it validates
+    each line and, on failure, logs and moves on: the client then waits forever), else
+    ``None`` (the line goes to the SDK).
+
+    * not JSON: -32700, ``id`` null; JSON that is not one object: -32600, ``id`` null;
+    * a request (it has an ``id`` and a ``method``) whose ``params`` is not an object:
+      -32602 with its ``id``; one whose ``id`` is not a string or an integer (the SDK takes
+      it for a notification): -32600, ``id`` null; any other request the SDK's own
+      validation refuses: -32600 with its ``id``;
+    * a notification (no ``id``) is never answered, as JSON-RPC says.
+    """
+    from mcp_types import jsonrpc_message_adapter
+
+    from think3d._json import parse_json
+
+    if not line.strip():
+        return None
+    value, problem = parse_json(line)
+    if problem is not None:
+        return _rpc_error(None, _PARSE_ERROR, f"Parse error: the line is not JSON ({problem})")
+    if not isinstance(value, dict):
+        return _rpc_error(None, _INVALID_REQUEST, "Invalid Request: a message is one JSON object")
+    request_id = value.get("id")
+    valid_id = isinstance(request_id, str) or (
+        isinstance(request_id, int) and not isinstance(request_id, bool)
+    )
+    if "params" in value and not isinstance(value["params"], dict) and "method" in value:
+        if "id" not in value:
+            return None  # a notification: never answered
+        return _rpc_error(
+            request_id if valid_id else None, _INVALID_PARAMS,
+            "Invalid params: params must be an object (named parameters)",
+        )  # fmt: skip
+    if "id" in value and "method" in value and not valid_id:
+        # The SDK would read it as a notification (never answered): the client waits forever.
+        return _rpc_error(
+            None, _INVALID_REQUEST, "Invalid Request: id must be a string or an integer"
+        )
+    try:
+        jsonrpc_message_adapter.validate_python(value, by_name=False)
+    except ValueError:  # pydantic's ValidationError
+        if "result" in value or "error" in value:
+            return None  # a reply of the client's that the SDK refuses: nothing to answer
+        if "method" in value and "id" not in value:
+            return None  # a notification
+        return _rpc_error(request_id if valid_id else None, _INVALID_REQUEST,
+                          "Invalid Request: not a JSON-RPC 2.0 request")  # fmt: skip
+    return None
+
+
+def _rpc_error(request_id: Any, code: int, message: str) -> dict[str, Any]:
+    return {"jsonrpc": "2.0", "id": request_id, "error": {"code": code, "message": message}}
+
+
+class _CheckedLines:
+    """The client's lines for the SDK, minus the malformed requests, which are answered here
+    (:func:`malformed_request_reply`) through ``stdout``, a line at a time."""
+
+    def __init__(self, source: Any, stdout: "_LineWriter") -> None:
+        self.source, self.stdout = source, stdout
+
+    def __aiter__(self) -> Any:
+        return self._lines()
+
+    async def _lines(self) -> Any:
+        import json
+
+        async for line in self.source:
+            reply = malformed_request_reply(line)
+            if reply is None:
+                yield line
+            else:
+                await self.stdout.write(json.dumps(reply) + "\n")
+                await self.stdout.flush()
+
+
+class _LineWriter:
+    """stdout for the SDK's writer and for :class:`_CheckedLines`: each ``write`` (one whole
+    line) under one lock, so that two replies never interleave."""
+
+    def __init__(self, target: Any) -> None:
+        self.target = target
+        self.lock = anyio.Lock()
+
+    async def write(self, text: str) -> None:
+        async with self.lock:
+            await self.target.write(text)
+
+    async def flush(self) -> None:
+        async with self.lock:
+            await self.target.flush()
+
+
+async def run_stdio(server: MCPServer) -> None:
+    """Serve ``server`` over stdin/stdout as the SDK does (``server.run("stdio")``), with every
+    malformed request answered (:func:`malformed_request_reply`). The SDK's own guard of the
+    standard descriptors (stray output of a handler never reaches the wire) stays on."""
+    import sys
+    from contextlib import ExitStack
+    from io import TextIOWrapper
+
+    from mcp.server import stdio
+
+    with ExitStack() as restore:
+        claim = getattr(stdio, "_claim_fd", None)  # mcp 2.3 (pinned); absent: in place
+        if claim is not None:
+            stdin_buffer, undo_in = claim(0, sys.stdin, "rb", stdio._open_stdin_diversion)
+            stdout_buffer, undo_out = claim(1, sys.stdout, "wb", stdio._open_stdout_diversion)
+            for undo in (undo_in, undo_out):
+                if undo is not None:
+                    restore.callback(undo)
+        else:
+            stdin_buffer, stdout_buffer = sys.stdin.buffer, sys.stdout.buffer
+        stdin = anyio.wrap_file(TextIOWrapper(stdin_buffer, encoding="utf-8", errors="replace"))
+        stdout = _LineWriter(anyio.wrap_file(TextIOWrapper(stdout_buffer, encoding="utf-8")))
+        lines = _CheckedLines(stdin, stdout)
+        async with stdio.stdio_server(lines, stdout) as (read_stream, write_stream):  # type: ignore[arg-type]
+            lowlevel = server._lowlevel_server
+            await lowlevel.run(read_stream, write_stream, lowlevel.create_initialization_options())
+
+
+def whole_bodies(app: Any, max_bytes: int = MAX_REQUEST_BYTES) -> Any:
+    """An ASGI wrapper that reads each POST body whole before ``app`` sees it: a client that
+    drops its connection mid-body is let go with a debug line (the SDK logged a traceback per
+    such client), and a body over ``max_bytes`` is answered 413 at once."""
+    import logging
+
+    logger = logging.getLogger(__name__)
+
+    async def wrapped(scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] != "http" or scope.get("method") != "POST":
+            await app(scope, receive, send)
+            return
+        chunks: list[bytes] = []
+        size = 0
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                logger.debug("an MCP client disconnected before sending its whole request")
+                return
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > max_bytes:
+                await _plain_response(send, 413, b"the body is too large")
+                return
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                break
+        body = b"".join(chunks)
+        replayed = False
+
+        async def replay() -> dict[str, Any]:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()  # then what the client does next (a disconnect)
+
+        await app(scope, replay, send)
+
+    return wrapped
+
+
+async def _plain_response(send: Any, status: int, text: bytes) -> None:
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"text/plain")]})  # fmt: skip
+    await send({"type": "http.response.body", "body": text})
