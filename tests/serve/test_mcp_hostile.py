@@ -111,7 +111,7 @@ def test_every_malformed_request_over_stdio_is_answered(stdio, line, code, reque
             "params": JSON_VALUES,
             "result": JSON_VALUES,
         },
-    )  # fmt: skip
+    )
 )
 def test_a_request_the_sdk_refuses_always_gets_a_reply(message):
     from mcp_types import JSONRPCRequest, jsonrpc_message_adapter
