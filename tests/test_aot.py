@@ -3,6 +3,7 @@ and a safe fallback when the module is missing or broken."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -78,18 +79,58 @@ def test_jit_is_forced_by_the_environment(monkeypatch, compiled):
         _aot.kernels.cache_clear()
 
 
-def test_a_broken_module_falls_back_to_the_jit(monkeypatch, tmp_path):
-    """A truncated or foreign file under the module's name is not loaded, and renders work."""
-    if _aot.module_path() is None:
-        pytest.skip("ahead-of-time kernels are built on Linux only")
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+def _kernels_chosen(tmp_path, module_bytes: bytes | None, digest: str | None) -> tuple[int, str]:
+    """A fresh process whose only candidate module has these bytes and this recorded digest:
+    its exit status and the kernels it rendered with."""
+    name = _aot.module_path().name
+    cache = tmp_path / "numba"
+    cache.mkdir(exist_ok=True)
+    if module_bytes is not None:
+        (cache / name).write_bytes(module_bytes)
+    if digest is not None:
+        (cache / (name + ".blake2b")).write_text(digest)
+    script = (
+        "from pathlib import Path\n"
+        "from think3d import _aot\n"
+        f"_aot._PACKAGE = Path({str(tmp_path / 'package')!r})\n"
+        "from think3d.render import render_view\n"
+        "from think3d.synthetic import demo_room\n"
+        "render_view(demo_room(32, 24), 1, 'global', 30.0, 20.0, 64)\n"
+        "print(_aot.kernels_in_use())\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "XDG_CACHE_HOME": str(tmp_path / "x")}
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    return done.returncode, done.stdout.strip() + done.stderr
+
+
+def test_a_broken_or_foreign_module_falls_back_to_the_jit(compiled, tmp_path):
+    """A truncated or foreign file under the module's name is not loaded (a truncated one
+    killed the process with SIGBUS), and renders work."""
+    path = _aot.module_path()
+    real = path.read_bytes()
+    digest = _aot._digest_path(path).read_text()
+    truncated = _kernels_chosen(tmp_path, real[: len(real) // 4], digest)
+    assert truncated[0] == 0 and "jit (" in truncated[1], truncated
+    changed = bytearray(real)
+    changed[len(changed) // 2] ^= 0xFF  # a foreign build: the right name, other code
+    foreign = _kernels_chosen(tmp_path, bytes(changed), digest)
+    assert foreign[0] == 0 and "jit (" in foreign[1] and "not the file" in foreign[1], foreign
+    (tmp_path / "numba" / (path.name + ".blake2b")).unlink()
+    unrecorded = _kernels_chosen(tmp_path, real, None)
+    assert unrecorded[0] == 0 and "no recorded digest" in unrecorded[1], unrecorded
+    intact = _kernels_chosen(tmp_path, real, digest)
+    assert intact[0] == 0 and intact[1].startswith(f"compiled {tmp_path}"), intact
+
+
+def test_numba_cache_dir_set_after_the_warm_up_still_finds_the_module(compiled, monkeypatch,
+                                                                      tmp_path):  # fmt: skip
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "later"))
     _aot.module_path.cache_clear()
     _aot.kernels.cache_clear()
     try:
-        path = _aot.module_path()
-        assert path is not None and path.parent == tmp_path
-        path.write_bytes(b"\x7fELF not really")
-        assert _aot.kernels() is _kernels
+        assert _aot.kernels() is not _kernels
+        assert _aot.kernels_in_use().startswith("compiled ")
     finally:
         _aot.module_path.cache_clear()
         _aot.kernels.cache_clear()

@@ -13,8 +13,16 @@ fingerprint of everything it depends on (the kernels' source, this file, the Pyt
 the CPU's name and feature flags from ``/proc/cpuinfo``): a changed kernel, another
 interpreter or a venv copied to another machine finds no module under its own name and uses
 the JIT until the next warm-up. Where the CPU cannot be read (not Linux), the JIT is used.
-It lives where numba keeps its cache: ``$NUMBA_CACHE_DIR`` when set, else the package's
-``__pycache__`` or, for an install the user cannot write, ``~/.cache/think3d/kernels``.
+It is built where numba keeps its cache: ``$NUMBA_CACHE_DIR`` when set, else the package's
+``__pycache__`` or, for an install the user cannot write, ``~/.cache/think3d/kernels``; it is
+looked for in all three (a ``NUMBA_CACHE_DIR`` set after the install's warm-up still finds the
+module the warm-up built).
+
+Beside the module, the build records a digest of the file (``<module>.blake2b``); a module is
+loaded only when its bytes match it. A truncated module would otherwise kill the process with
+SIGBUS when it is mapped, and a foreign file under the right name with the right symbols would
+render differently. Which kernels a process uses is logged once (``think3d._aot``, INFO) and
+told by :func:`kernels_in_use`.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ try:  # the C module behind hashlib.blake2b: 0.4 ms to import where hashlib take
 except ImportError:  # another Python implementation
     from hashlib import blake2b
 
-__all__ = ["build", "kernels", "module_path"]
+__all__ = ["build", "kernels", "kernels_in_use", "module_path"]
 _PACKAGE = Path(__file__).resolve().parent
 _SOURCES = (_PACKAGE / "_kernels.py", Path(__file__).resolve())
 _PREFIX = "_think3d_kernels_"
@@ -70,24 +78,38 @@ def module_path() -> Path | None:
     digest.update(suffix.encode())
     digest.update(cpu.encode())
     file_name = f"{_PREFIX}{digest.hexdigest()}{suffix}"
+    built = _built(file_name)
+    if built:  # a module already built, wherever it was put
+        return built[0]
     folders = _folders()
-    for folder in folders:  # a module already built, wherever it was put
-        if (folder / file_name).is_file():
-            return folder / file_name
     for folder in folders:  # else where a build can write
         if _writable(folder):
             return folder / file_name
     return folders[-1] / file_name
 
 
+def _built(file_name: str) -> list[Path]:
+    """The modules named ``file_name`` that exist, in :func:`_folders` order."""
+    return [folder / file_name for folder in _folders() if (folder / file_name).is_file()]
+
+
 def _folders() -> list[Path]:
-    """Where compiled modules live, as numba's cache: ``$NUMBA_CACHE_DIR`` when set; else the
-    package's ``__pycache__``, then (for an install this user cannot write) the user's cache
-    folder."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return [Path(os.environ["NUMBA_CACHE_DIR"])]
+    """Where compiled modules live, in the order they are looked for and built: numba's cache
+    ``$NUMBA_CACHE_DIR`` when set, the package's ``__pycache__``, then (for an install this
+    user cannot write) the user's cache folder."""
     user_cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return [_PACKAGE / "__pycache__", user_cache / "think3d" / "kernels"]
+    folders = [_PACKAGE / "__pycache__", user_cache / "think3d" / "kernels"]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        folders.insert(0, Path(os.environ["NUMBA_CACHE_DIR"]))
+    return folders
+
+
+def _digest_path(module: Path) -> Path:
+    return module.with_name(module.name + ".blake2b")
+
+
+def _file_digest(data: bytes) -> str:
+    return blake2b(data, digest_size=32).hexdigest()
 
 
 def _writable(folder: Path) -> bool:
@@ -100,7 +122,20 @@ def _writable(folder: Path) -> bool:
 
 
 def _load(path: Path) -> ModuleType | None:
-    """The extension module at ``path``, or ``None`` when it does not load or lacks a kernel."""
+    """The extension module at ``path``, or ``None`` when its bytes are not the ones its build
+    recorded (truncated, foreign, or built before digests were recorded), it does not load or
+    it lacks a kernel."""
+    try:
+        recorded = _digest_path(path).read_text(encoding="ascii").strip()
+        actual = _file_digest(path.read_bytes())  # read, not mapped: a short file is no SIGBUS
+    except (OSError, UnicodeDecodeError):
+        _warn(f"the compiled render kernels at {path} have no recorded digest; using the JIT "
+              "(run think3d warmup to rebuild them)")  # fmt: skip
+        return None
+    if actual != recorded:
+        _warn(f"the compiled render kernels at {path} are not the file their build recorded "
+              "(truncated or replaced); using the JIT (run think3d warmup to rebuild)")  # fmt: skip
+        return None
     name = path.name.split(".")[0]
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
@@ -123,19 +158,45 @@ def _warn(message: str) -> None:
     logging.getLogger(__name__).warning(message)
 
 
+_in_use = "not chosen yet"
+
+
+def kernels_in_use() -> str:
+    """Which kernels this process renders with: ``compiled <path>`` or ``jit (<why>)``."""
+    kernels()
+    return _in_use
+
+
 @functools.cache
 def kernels() -> Any:
-    """The kernel functions: the ahead-of-time module when it is built for this setup, else
-    ``think3d._kernels`` (numba JIT). ``THINK3D_KERNELS=jit`` forces the latter."""
-    if os.environ.get("THINK3D_KERNELS", "").lower() != "jit":
+    """The kernel functions: the first ahead-of-time module built for this setup that loads
+    (see :func:`_folders`), else ``think3d._kernels`` (numba JIT). ``THINK3D_KERNELS=jit``
+    forces the latter."""
+    global _in_use
+    if os.environ.get("THINK3D_KERNELS", "").lower() == "jit":
+        why = "THINK3D_KERNELS=jit"
+    else:
         path = module_path()
-        if path is not None and path.is_file():
-            module = _load(path)
+        why = "not compiled for this setup: run think3d warmup" if path else "not Linux"
+        for candidate in _built(path.name) if path is not None else []:
+            module = _load(candidate)
             if module is not None:
+                _in_use = f"compiled {candidate}"
+                _report(_in_use)
                 return module
+            why = f"the module at {candidate} was refused"
     from think3d import _kernels
 
+    _in_use = f"jit ({why})"
+    _report(_in_use)
     return _kernels
+
+
+def _report(choice: str) -> None:
+    """Log the choice where logging is set up already (importing it costs a first frame 3 ms;
+    a process that never imported it has no handler that would show the line)."""
+    if "logging" in sys.modules:
+        sys.modules["logging"].getLogger(__name__).info("render kernels: %s", choice)
 
 
 def _signatures() -> dict[str, Any]:
@@ -225,11 +286,18 @@ def build() -> Path:
                 module.export(name, signature)(getattr(_kernels, name).py_func)
             module.compile()
             (built,) = Path(scratch).glob(stem + "*")
+            recorded = _file_digest(built.read_bytes())
             os.replace(built, target)
+            # The digest after the module: a reader between the two finds no match and uses
+            # the JIT for that process, never a module its build did not finish.
+            digest_file = Path(scratch) / "digest"
+            digest_file.write_text(recorded + "\n", encoding="ascii")
+            os.replace(digest_file, _digest_path(target))
         # Modules of earlier kernels (another fingerprint, same ABI) are never loaded again.
         for stale in target.parent.glob(_PREFIX + "*" + target.name[len(stem) :]):
             if stale != target:
                 stale.unlink(missing_ok=True)
+                _digest_path(stale).unlink(missing_ok=True)
     finally:
         patched.Flags = original_flags
     kernels.cache_clear()

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from think3d.errors import InvalidInputError, OutsideRootError
-from think3d.limits import echo
+from think3d.limits import echo, plain_text
 
 
 @contextlib.contextmanager
@@ -46,10 +46,11 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically, credentials redacted
-    (:func:`~think3d._redact.redact_text`): every text file think3d writes goes through here."""
+    (:func:`~think3d._redact.redact_text`) and lone surrogates replaced
+    (:func:`~think3d.limits.plain_text`): every text file think3d writes goes through here."""
     from think3d._redact import redact_text
 
-    atomic_write_bytes(path, redact_text(text).encode("utf-8", "surrogatepass"))
+    atomic_write_bytes(path, plain_text(redact_text(text)).encode("utf-8"))
 
 
 def atomic_write_json(path: str | os.PathLike[str], value: Any, indent: int | None = 2) -> None:
@@ -60,7 +61,7 @@ def atomic_write_json(path: str | os.PathLike[str], value: Any, indent: int | No
     from think3d._redact import redact_json
 
     text = json.dumps(redact_json(value), indent=indent, ensure_ascii=False)
-    atomic_write_bytes(path, (text + "\n").encode("utf-8", "surrogatepass"))
+    atomic_write_bytes(path, (plain_text(text) + "\n").encode("utf-8"))
 
 
 def writable_folder(path: str | os.PathLike[str], what: str) -> Path:

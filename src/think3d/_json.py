@@ -17,7 +17,7 @@ from typing import Any
 from think3d.errors import InvalidInputError
 from think3d.limits import plain_json
 
-__all__ = ["parse_json", "read_json", "read_json_value", "read_jsonl"]
+__all__ = ["parse_json", "read_json", "read_json_value", "read_jsonl", "read_text"]
 
 
 # A lone surrogate, escaped (``\ud800``) or raw (CESU-8 bytes, which json.loads passes).
@@ -69,9 +69,20 @@ def _read_text(path: Path, error: type[InvalidInputError]) -> str:
     except IsADirectoryError:
         raise error(f"{path}: is a folder, not a file") from None
     except UnicodeDecodeError as exc:
-        raise error(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        line = bytes(exc.object[: exc.start]).count(b"\n") + 1
+        raise error(
+            f"{path}:{line}: not UTF-8 text (byte {exc.start}); save the file as UTF-8"
+        ) from None
     except OSError as exc:
         raise error(f"{path}: cannot be read ({exc.strerror or exc})") from None
+
+
+def read_text(
+    path: str | os.PathLike[str], error: type[InvalidInputError] = InvalidInputError
+) -> str:
+    """A text file from outside, whole: a regular file (a FIFO would block forever), at most
+    :data:`MAX_JSON_BYTES`, UTF-8 (else ``error`` naming the line of the first bad byte)."""
+    return _read_text(Path(path), error)
 
 
 def read_json(

@@ -217,6 +217,7 @@ class Think3DAgent:
         )
         started = time.perf_counter()
         try:
+            self._check_image_limit(task)
             # Baselines inject their views before the first model turn, so the model sees them
             # as the tool-using policy sees its own renders (then answers without tools).
             if self.policy.name in ("fixed", "random", "random-uniform"):
@@ -244,6 +245,26 @@ class Think3DAgent:
             elif episode.status == "running":
                 episode.status = "unparsed"
         return episode
+
+    def _check_image_limit(self, task: Task) -> None:
+        """Refuse a ``max_images`` that the inputs alone reach while the policy renders (or
+        exceed): no request could hold a render, so every one would break the limit."""
+        if self.max_images is None:
+            return
+        inputs = len(task.images)
+        injected = {"fixed": len(self.policy.fixed_views), "random": self.policy.random_views,
+                    "random-uniform": self.policy.random_views}  # fmt: skip
+        renders = (self.uses_tools and self.max_renders > 0 and self.toolset.draws_images) or (
+            injected.get(self.policy.name, 0) > 0
+        )
+        if inputs > self.max_images or (renders and inputs >= self.max_images):
+            need = inputs + 1 if renders else inputs
+            raise InvalidInputError(
+                f"--max-images {self.max_images} leaves no room for "
+                + ("a render" if renders else "the input images")
+                + f": this task has {inputs} input images; use --max-images {need} or more "
+                "(the server's image limit must allow it too), or leave it unset"
+            )
 
     def _turn_cap(self) -> int:
         # 2K + 2: every render may cost one invalid call before it, plus the answer turn and

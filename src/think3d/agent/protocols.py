@@ -20,8 +20,9 @@ as in RL.
 
 Image limit: with ``max_images`` set (the server's limit, e.g. vLLM's
 ``--limit-mm-per-prompt``), the input images and the newest renders are kept; an older
-render's image is left out and its caption says so, telling the model it was removed. At least
-one render is always kept, so the total may exceed the limit when the inputs alone reach it.
+render's image is left out and its caption says so, telling the model it was removed. A limit
+that the inputs alone reach leaves no room for a render: the loop refuses it before the first
+turn (one clear error), so a request never holds more than the limit.
 """
 
 from __future__ import annotations
@@ -251,5 +252,5 @@ def _renders_to_keep(episode: Episode, max_images: int | None) -> set[int]:
     numbers = [step.render_number for step in episode.renders if step.render_number is not None]
     if max_images is None:
         return set(numbers)
-    room = max(1, max_images - len(episode.task.images))
-    return set(numbers[-room:])
+    room = max_images - len(episode.task.images)  # >= 1 while rendering (the loop checks)
+    return set(numbers[-room:]) if room > 0 else set()

@@ -15,15 +15,16 @@ harness run with the benchmarks' official extractors, without conversion by hand
 from __future__ import annotations
 
 import csv
+import io
 import os
 import string
 from pathlib import Path
 from typing import Any, Literal, get_args
 
-from think3d._json import read_jsonl
+from think3d._json import read_jsonl, read_text
 from think3d.answers import listed_options
 from think3d.errors import InvalidInputError, MissingDependencyError
-from think3d.limits import echo
+from think3d.limits import MAX_REPLY_CHARS, echo
 
 __all__ = ["PREDICTION_SOURCES", "PredictionSource", "read_predictions"]
 
@@ -112,9 +113,27 @@ def _reply(line: dict[str, Any]) -> str:
 def _table(file: Path) -> list[tuple[int, dict[str, str]]]:
     suffix = file.suffix.lower()
     if suffix in (".tsv", ".csv"):
-        with open(file, newline="", encoding="utf-8") as handle:
-            reader = csv.DictReader(handle, delimiter="\t" if suffix == ".tsv" else ",")
-            return [(n, dict(row)) for n, row in enumerate(reader, start=2)]
+        # A regular UTF-8 file of bounded size (a FIFO blocks, a Latin-1 byte is named by line).
+        text = read_text(file)
+        # A cell may hold a whole reply (up to MAX_REPLY_CHARS); a runaway quote is an error
+        # at its line (strict), never a table swallowed into one cell.
+        csv.field_size_limit(max(csv.field_size_limit(), 2 * MAX_REPLY_CHARS))
+        reader = csv.DictReader(
+            io.StringIO(text, newline=""),
+            delimiter="\t" if suffix == ".tsv" else ",",
+            strict=True,
+            restval="",
+        )
+        rows: list[tuple[int, dict[str, str]]] = []
+        try:
+            for row in reader:
+                rows.append((reader.line_num, {k: v for k, v in row.items() if k is not None}))
+        except csv.Error as exc:
+            raise InvalidInputError(
+                f"{file}:{reader.line_num}: not a readable table ({exc}); a quote that never "
+                "closes swallows the rest of the file"
+            ) from None
+        return rows
     if suffix == ".xlsx":
         try:
             import openpyxl

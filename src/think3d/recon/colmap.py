@@ -20,6 +20,7 @@ from think3d.errors import MissingDependencyError, ReconstructionError
 from think3d.recon.base import Progress, ReconstructionSettings
 from think3d.recon.postprocess import reanchor
 from think3d.scene import Camera, Scene
+from think3d.threads import check_threads
 
 __all__ = ["ColmapReconstructor"]
 
@@ -42,7 +43,9 @@ class ColmapReconstructor:
                 "the colmap backend needs pycolmap: pip install 'think3d[recon]'"
             ) from exc
         self._pycolmap = pycolmap
-        self.threads = threads
+        # -1 is COLMAP's "all"; any other count is bounded by the CPUs (a billion threads
+        # ended in std::bad_alloc inside COLMAP).
+        self.threads = threads if threads == -1 else check_threads(threads, "colmap threads")
         self.seed = seed
 
     @property

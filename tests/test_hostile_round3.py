@@ -1,0 +1,197 @@
+"""Round 3's hostile inputs outside serve, MCP and the viewer: harness files for ``score
+--from``, thread counts, an image limit the inputs reach, a lone surrogate in ``ask`` and
+``eval``, and the redaction of registered credentials."""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+
+import pytest
+
+from think3d.bench.harness_files import read_predictions
+from think3d.errors import InvalidInputError
+
+from .agent.conftest import room, room_images  # noqa: F401  (fixtures, registered by import)
+from .chat_server import ChatServer, reply
+from .test_cli import think3d
+
+HEADER = "index\tquestion\tA\tB\tanswer\tprediction\n"
+
+
+@pytest.mark.parametrize(
+    ("body", "says"),
+    [
+        ('1\tq\tl\tr\tA\t"runaway\n2\tq\tl\tr\tB\tB\n', "quote"),
+        (b"1\tq\tl\tr\tA\tB\n".replace(b"B\n", b"\xe9\n"), "2: not UTF-8"),
+    ],
+)
+def test_a_hostile_table_is_an_input_error_naming_the_line(tmp_path, body, says):
+    table = tmp_path / "m_BLINK.tsv"
+    table.write_bytes(HEADER.encode() + (body if isinstance(body, bytes) else body.encode()))
+    with pytest.raises(InvalidInputError, match=says) as caught:
+        read_predictions(table, "vlmevalkit")
+    assert str(table) in str(caught.value)
+
+
+def test_a_huge_cell_is_read(tmp_path):
+    table = tmp_path / "m_BLINK.tsv"
+    table.write_text(HEADER + "1\tq\tl\tr\tA\t" + "B" * 200_000 + "\n")
+    (line,) = read_predictions(table, "vlmevalkit")
+    assert len(line["output"]) == 200_000
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="FIFOs are POSIX")
+def test_a_fifo_table_never_hangs(tmp_path):
+    fifo = tmp_path / "m_BLINK.tsv"
+    os.mkfifo(fifo)
+    outcome: list[BaseException | None] = []
+
+    def read() -> None:
+        try:
+            read_predictions(fifo, "vlmevalkit")
+            outcome.append(None)
+        except BaseException as exc:
+            outcome.append(exc)
+
+    thread = threading.Thread(target=read, daemon=True)
+    thread.start()
+    thread.join(10)
+    if thread.is_alive():  # unblock the reader before failing
+        with open(fifo, "w"):
+            pass
+        pytest.fail("reading a FIFO blocked")
+    assert isinstance(outcome[0], InvalidInputError) and "FIFO" in str(outcome[0])
+
+
+def test_score_from_a_hostile_table_is_a_one_line_error(tmp_path):
+    table = tmp_path / "m_BLINK.tsv"
+    table.write_bytes(HEADER.encode() + b"1\tq\tl\tr\tA\t\xff\n")
+    result = think3d("score", str(table), "--benchmark", "blink", "--from", "vlmevalkit",
+                     cwd=tmp_path)  # fmt: skip
+    assert result.returncode == 2 and "internal error" not in result.stderr
+    assert "not UTF-8" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_a_long_lmms_eval_prompt_is_read_in_linear_time(tmp_path):
+    line = {"doc_id": 0, "target": "(A)", "filtered_resps": ["A"],
+            "input": "x\n" * 150_000 + "(A) left\n(B) right"}  # fmt: skip
+    samples = tmp_path / "samples_blink.jsonl"
+    samples.write_text(json.dumps(line) + "\n")
+    started = time.perf_counter()
+    (read,) = read_predictions(samples, "lmms-eval")
+    assert time.perf_counter() - started < 5.0  # 300 kB: over 30 s before
+    assert read["options"] == {"A": "left", "B": "right"}
+
+
+@pytest.mark.parametrize("value", ["²", "٣", "1e3", "-1", "0", " ", "9" * 30])
+def test_thread_counts_from_the_environment_are_checked(monkeypatch, value):
+    from think3d.threads import default_threads
+
+    monkeypatch.setenv("THINK3D_THREADS", value)
+    with pytest.raises(InvalidInputError, match="THINK3D_THREADS"):
+        default_threads()
+
+
+def test_thread_counts_are_bounded_by_the_cpus():
+    from think3d.threads import check_threads, limit_threads, max_threads
+
+    assert check_threads(max_threads()) == max_threads()
+    with pytest.raises(InvalidInputError, match="CPUs"):
+        limit_threads(1_000_000_000)
+    with pytest.raises(InvalidInputError, match="CPUs"):
+        check_threads(max_threads() + 1)
+
+
+def test_colmap_threads_are_bounded(tmp_path):
+    pytest.importorskip("pycolmap")
+    from think3d.recon.colmap import ColmapReconstructor
+
+    with pytest.raises(InvalidInputError, match="CPUs"):
+        ColmapReconstructor(threads=1_000_000_000)
+    assert ColmapReconstructor(threads=-1).threads == -1
+
+
+def test_an_image_limit_the_inputs_reach_is_refused(room_images_task):
+    from think3d.agent import Policy, SceneSource, Think3DAgent
+
+    from .agent.conftest import make_model
+
+    task, scene = room_images_task
+    with ChatServer([reply("<answer>A</answer>")] * 3) as server:
+        refused = Think3DAgent(make_model(server), max_images=4).run(task, SceneSource.fixed(scene))
+        asked = len(server.requests)
+        no_tools = Think3DAgent(make_model(server), max_images=4, policy=Policy("no-tools"))
+        allowed = no_tools.run(task, SceneSource.fixed(scene))
+    assert refused.status == "error" and "--max-images 5" in refused.error
+    assert asked == 0  # refused before any request, not with 5 images in one
+    assert allowed.status == "answered"  # no render: the 4 inputs fit
+
+
+@pytest.fixture
+def room_images_task(room, room_images):  # noqa: F811
+    from think3d.agent import Task
+
+    return Task.from_images(room_images, "Where? (A) left (B) right"), room
+
+
+def test_ask_takes_a_lone_surrogate(tmp_path, room):  # noqa: F811
+    scene = room.save(tmp_path / "room.npz")
+    images = [str(tmp_path / f"image_{k}.png") for k in range(1, 5)]
+    from think3d.images import save_image
+    from think3d.render import render_view
+
+    for k, path in enumerate(images, start=1):
+        save_image(render_view(room, k, "ego", 0.0, 0.0, 64).image, path)
+    with ChatServer(responder=lambda body: reply("<answer>A</answer> \ud800")) as server:
+        result = think3d(
+            # Undecodable bytes on a command line arrive as lone surrogates (surrogateescape).
+            "ask", *images, "--scene", str(scene), "--question", os.fsdecode(b"Which?\xff"),
+            "--option", os.fsdecode(b"left\xfe"), "--option", "right",
+            "--model", f"openai:m@{server.base_url}", "--out", str(tmp_path / "ask"),
+            cwd=tmp_path,
+        )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    saved = json.loads((tmp_path / "ask" / "trajectory.json").read_text(encoding="utf-8"))
+    assert "\ufffd" in saved["task"]["question"]
+
+
+def test_registered_credentials_are_redacted_everywhere():
+    import base64
+
+    from think3d._redact import redact_text, register_url_credentials
+
+    register_url_credentials("http://alice:pa%24%24word-1234@example.test/v1?api_key=qk-99887766")
+    said = (
+        "401: bad user alice:pa$$word-1234 / Basic "
+        + base64.b64encode(b"alice:pa$$word-1234").decode()
+        + " / pa%24%24word-1234 / qk-99887766"
+    )
+    cleaned = redact_text(said)
+    for secret in ("pa$$word-1234", "pa%24%24word-1234", "qk-99887766",
+                   base64.b64encode(b"alice:pa$$word-1234").decode()):  # fmt: skip
+        assert secret not in cleaned
+    assert redact_text("EMPTY and none stay") == "EMPTY and none stay"
+
+
+def test_redaction_takes_linear_time():
+    from think3d._redact import redact_text
+
+    for text in ("a" * 200_000, "?key" * 50_000, "a://" * 50_000, "&a" * 100_000 + "="):
+        started = time.perf_counter()
+        redact_text(text)
+        assert time.perf_counter() - started < 1.0  # quadratic before: minutes
+
+
+def test_files_are_written_through_the_redaction(tmp_path):
+    from think3d._io import atomic_write_json, atomic_write_text
+    from think3d._redact import register_secret
+
+    register_secret("sk-written-key-3141")
+    atomic_write_json(tmp_path / "a.json", {"error": "echoed sk-written-key-3141", "n": 1})
+    atomic_write_text(tmp_path / "b.md", "key sk-written-key-3141 \ud800")
+    assert "sk-written" not in (tmp_path / "a.json").read_text()
+    assert json.loads((tmp_path / "a.json").read_text())["n"] == 1
+    assert (tmp_path / "b.md").read_text(encoding="utf-8") == "key *** \ufffd"
