@@ -14,8 +14,11 @@ packages its network imports, into ``.bench-envs/da3-official`` (created on the 
 The official network is built from its own preset config with seeded random weights, saved as
 a checkpoint in the released layout, and our :func:`~think3d.recon.da3.weights.load_da3`
 loads that same file strictly; both get the same input. Printed per case and precision: both
-forwards' seconds (median of ``--repeats``, each in its own process), their ratio (ours /
-official) and the largest difference of depth, relative to the largest depth.
+forwards' seconds and their ratio (ours / official), each as the median and range of
+``--repeats`` rounds that interleave the two (official, ours, official, ours, …; one timed
+forward per process after its warm-up, so that a busy machine slows both alike), and the
+largest difference of depth, relative to the largest depth. An environment left half-built
+by an earlier run (no package index) is detected and rebuilt.
 """
 
 from __future__ import annotations
@@ -23,9 +26,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import NETWORKS, network_list, spread
 
 CASE = r"""
 import json, resource, sys, time
@@ -173,13 +180,46 @@ print(json.dumps({"seconds": sorted(times)[len(times) // 2], "rel_diff": differe
 
 
 def official_environment() -> Path:
+    """The official package's environment, made once and checked every time: one that an
+    earlier run left half-built (an unreachable package index, an interrupted install) is
+    rebuilt, never used."""
     python = OFFICIAL_ENV / "bin" / "python"
-    if not python.exists():
-        print(f"creating {OFFICIAL_ENV} (once) ...", flush=True)
-        subprocess.run([sys.executable, "-m", "venv", str(OFFICIAL_ENV)], check=True)
-        for group in OFFICIAL_PACKAGES:
-            subprocess.run([str(python), "-m", "pip", "install", "-q", *group], check=True)
+    complete = OFFICIAL_ENV / ".complete"
+    if python.exists() and complete.exists() and _imports_official(python):
+        return python
+    if OFFICIAL_ENV.exists():
+        print(f"{OFFICIAL_ENV} is incomplete (an earlier install stopped): rebuilding it",
+              flush=True)  # fmt: skip
+        shutil.rmtree(OFFICIAL_ENV)
+    print(f"creating {OFFICIAL_ENV} (once) ...", flush=True)
+    steps = [[sys.executable, "-m", "venv", str(OFFICIAL_ENV)]]
+    steps += [[str(python), "-m", "pip", "install", "-q", *group] for group in OFFICIAL_PACKAGES]
+    for step in steps:
+        done = subprocess.run(step, capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            raise SystemExit(
+                f"could not build {OFFICIAL_ENV}: `{' '.join(step[-3:])}` failed:\n"
+                f"{(done.stderr or done.stdout)[-1500:]}\nIs the package index reachable? The "
+                f"half-built folder is removed on the next run (or delete {OFFICIAL_ENV})."
+            )
+    if not _imports_official(python):
+        raise SystemExit(f"{OFFICIAL_ENV} was built but cannot import depth_anything_3; delete it")
+    complete.write_text("depth-anything-3==0.1.1\n")
     return python
+
+
+def _imports_official(python: Path) -> bool:
+    check = "import torch, depth_anything_3.cfg, safetensors"
+    return (
+        subprocess.run([str(python), "-c", check], capture_output=True, check=False).returncode == 0
+    )
+
+
+def _child_seconds(command: list[str], env: dict[str, str], what: str) -> dict:
+    done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"{what} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def official_comparison(args: argparse.Namespace) -> None:
@@ -191,33 +231,37 @@ def official_comparison(args: argparse.Namespace) -> None:
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads), MKL_NUM_THREADS=str(args.threads))
     cases = [tuple(int(v) for v in case.split("x")) for case in args.cases.split(",")]
     precisions = ["fp32", "bf16"] if args.bf16 else ["fp32"]
-    print(f"{'views x H x W':>14} {'model':>10} {'prec.':>5} {'official s':>10} {'ours s':>8} "
-          f"{'ours / official':>15} {'max rel. diff (depth)':>22}")  # fmt: skip
-    for preset in [m[4:] for m in args.models.split(",") if m.startswith("da3-")]:
+    print(f"{'views x H x W':>14} {'model':>10} {'prec.':>5} {'official s (min-max)':>24} "
+          f"{'ours s (min-max)':>24} {'ours / official':>24} "
+          f"{'max rel. diff (depth)':>22}")  # fmt: skip
+    for preset in [m[4:] for m in args.models if m.startswith("da3-")]:
         for views, height, width in cases:
             for precision in precisions:
                 with tempfile.TemporaryDirectory() as folder:
                     generator = torch.Generator().manual_seed(1)
                     x = torch.randn(1, views, 3, height, width, generator=generator)
                     torch.save(x, f"{folder}/input.pt")
-                    official = subprocess.run(
-                        [str(python), "-c", OFFICIAL, preset, folder, str(args.threads),
-                         str(args.repeats), precision],
-                        capture_output=True, text=True, env=env, check=True,
-                    )  # fmt: skip
-                    ours = subprocess.run(
-                        [sys.executable, "-c", OURS, folder, str(args.threads),
-                         str(args.repeats), precision],
-                        capture_output=True, text=True, env=env, check=False,
-                    )  # fmt: skip
-                    if ours.returncode != 0:
-                        raise SystemExit(ours.stderr[-3000:])
-                theirs = json.loads(official.stdout.strip().splitlines()[-1])
-                mine = json.loads(ours.stdout.strip().splitlines()[-1])
+                    # Interleaved, official then ours, one timed forward each per round: a
+                    # busy machine slows both alike (one after the other, a repeat gave
+                    # ours / official 8.7 and the next run 0.16).
+                    theirs, mine, differences = [], [], []
+                    for _ in range(args.repeats):
+                        official = _child_seconds(
+                            [str(python), "-c", OFFICIAL, preset, folder, str(args.threads), "1",
+                             precision], env, "the official forward",
+                        )  # fmt: skip
+                        ours = _child_seconds(
+                            [sys.executable, "-c", OURS, folder, str(args.threads), "1",
+                             precision], env, "our forward",
+                        )  # fmt: skip
+                        theirs.append(official["seconds"])
+                        mine.append(ours["seconds"])
+                        differences.append(ours["rel_diff"])
+                ratios = [m / t for m, t in zip(mine, theirs, strict=True)]
                 print(
                     f"{f'{views}x{height}x{width}':>14} {'da3-' + preset:>10} {precision:>5} "
-                    f"{theirs['seconds']:>10.2f} {mine['seconds']:>8.2f} "
-                    f"{mine['seconds'] / theirs['seconds']:>15.2f} {mine['rel_diff']:>22.1e}"
+                    f"{spread(theirs):>24} {spread(mine):>24} {spread(ratios):>24} "
+                    f"{max(differences):>22.1e}"
                 )
 
 
@@ -226,7 +270,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--cases", default="2x224x224,8x224x224,2x280x504,8x280x504")
-    parser.add_argument("--models", default="da3-small,da3-base,pi3")
+    parser.add_argument("--models", type=network_list, default="da3-small,da3-base,pi3",
+                        help=f"comma-separated, of {', '.join(NETWORKS)}")  # fmt: skip
     parser.add_argument("--bf16", action="store_true", help="also time bf16 and its difference")
     parser.add_argument(
         "--official", action="store_true", help="the official DA3 package beside ours"
@@ -235,7 +280,7 @@ def main() -> None:
     if args.official:
         official_comparison(args)
         return
-    models = args.models.split(",")
+    models = args.models
     cases = [tuple(int(v) for v in case.split("x")) for case in args.cases.split(",")]
     print(
         f"{'views x H x W':>14} {'model':>10} {'params M':>9} {'seconds':>8} {'peak GiB':>9} "

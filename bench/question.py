@@ -23,6 +23,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from _timing import NETWORKS, network_list
+
 ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = r"""
@@ -146,13 +148,14 @@ def write_images(folder: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--backends", default="da3-small,pi3")
+    parser.add_argument("--backends", type=network_list, default="da3-small,pi3",
+                        help=f"comma-separated, of {', '.join(NETWORKS)}")  # fmt: skip
     args = parser.parse_args()
     results: dict[str, dict[str, float]] = {}
     stopped: dict[str, str] = {}
     with tempfile.TemporaryDirectory() as folder:
         write_images(Path(folder))
-        for backend in args.backends.split(","):
+        for backend in args.backends:
             import time
 
             started = time.time()

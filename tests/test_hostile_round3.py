@@ -195,3 +195,95 @@ def test_files_are_written_through_the_redaction(tmp_path):
     assert "sk-written" not in (tmp_path / "a.json").read_text()
     assert json.loads((tmp_path / "a.json").read_text())["n"] == 1
     assert (tmp_path / "b.md").read_text(encoding="utf-8") == "key *** \ufffd"
+
+
+# -- the property campaign over round 3's surfaces (``python -m tests.campaign`` runs it longer)
+
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from .strategies import fuzz  # noqa: E402
+
+TABLE_PIECES = st.sampled_from(
+    ["\t", "\n", "\r\n", '"', "A", "B", "index", "prediction", "answer", "\x00", "é", "Ｂ", ","]
+)
+
+
+@fuzz(scale=2)
+@given(
+    pieces=st.lists(TABLE_PIECES | st.text(max_size=8), max_size=40),
+    raw=st.binary(max_size=40),
+    suffix=st.sampled_from([".tsv", ".csv", ".jsonl"]),
+)
+def test_any_harness_file_is_lines_or_an_input_error(tmp_path_factory, pieces, raw, suffix):
+    folder = tmp_path_factory.mktemp("harness")
+    path = folder / f"m_BLINK{suffix}"
+    path.write_bytes(HEADER.encode() + "".join(pieces).encode("utf-8", "replace") + raw)
+    source = "lmms-eval" if suffix == ".jsonl" else "vlmevalkit"
+    try:
+        lines = read_predictions(path, source)
+    except InvalidInputError as exc:
+        assert len(str(exc)) < 4_000
+        return
+    assert all(isinstance(line, dict) for line in lines)
+
+
+@fuzz(scale=2)
+@given(text=st.text(max_size=200) | st.sampled_from(['<img src="http://x/y">', "![a](b)", "`x`"]))
+def test_the_viewer_shows_any_text_as_text(text):
+    from think3d.viz.viewer import plain
+
+    shown = plain(text)
+    assert "<" not in shown and ">" not in shown
+    assert "](" not in shown.replace("\\](", "")  # no link or image syntax survives
+
+
+@fuzz(scale=2)
+@given(
+    fragments=st.lists(
+        st.sampled_from(
+            [
+                "answer",
+                "respond",
+                " with ",
+                "(A)",
+                " or ",
+                "letter",
+                "A, ",
+                "\n",
+                "single word",
+                "x" * 50,
+                " ",
+            ]
+        ),
+        max_size=400,
+    )
+)
+def test_reading_the_answer_form_is_fast_on_any_instruction(fragments):
+    from think3d.serve.reply import requested_form
+
+    text = "".join(fragments) * 10
+    started = time.perf_counter()
+    requested_form(text)
+    assert time.perf_counter() - started < 1.0
+
+
+@fuzz(scale=1)
+@given(data=st.data())
+def test_a_compiled_module_other_than_its_build_is_never_loaded(tmp_path_factory, data):
+    from think3d import _aot
+
+    path = _aot.module_path()
+    if path is None or not path.is_file() or not _aot._digest_path(path).is_file():
+        pytest.skip("no compiled module built here (think3d warmup)")
+    real = path.read_bytes()
+    cut = data.draw(st.integers(0, len(real) - 1), label="cut")
+    flip = data.draw(st.none() | st.integers(0, len(real) - 1), label="flip")
+    changed = bytearray(real[:cut] if flip is None else real)
+    if flip is not None:
+        changed[flip] ^= data.draw(st.integers(1, 255), label="xor")
+    folder = tmp_path_factory.mktemp("kernels")
+    copy = folder / path.name
+    copy.write_bytes(bytes(changed))
+    _aot._digest_path(copy).write_text(_aot._digest_path(path).read_text())
+    assert _aot._load(copy) is None  # refused before it is mapped: no SIGBUS, no foreign code
