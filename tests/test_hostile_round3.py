@@ -174,6 +174,10 @@ def test_registered_credentials_are_redacted_everywhere():
                    base64.b64encode(b"alice:pa$$word-1234").decode()):  # fmt: skip
         assert secret not in cleaned
     assert redact_text("EMPTY and none stay") == "EMPTY and none stay"
+    from think3d._redact import register_secret
+
+    register_secret("test")  # a toy key: the whole process's files would lose every "test"
+    assert redact_text("/tmp/pytest-of-root/x") == "/tmp/pytest-of-root/x"
 
 
 def test_redaction_takes_linear_time():

@@ -42,9 +42,10 @@ _USERINFO = re.compile(r"(?P<scheme>[A-Za-z][A-Za-z0-9+.\-]{0,31}://)[^\s/@\"'<>
 _QUERY_PARAMETER = re.compile(r"(?P<name>[?&][^=&?#\s\"'<>]{1,64}=)(?P<value>[^&?#\s\"'<>]*)")
 
 
-MIN_SECRET_CHARS = 4
-"""Shorter values are not registered: replacing every "ab" in a text would destroy it, and a
-credential that short protects nothing."""
+MIN_SECRET_CHARS = 8
+"""Shorter values are not registered: the registry is the process's, and replacing every
+"test" (a toy key) in every later file would mangle paths and data; real API keys are tens of
+characters long."""
 _PLACEHOLDER_KEYS = frozenset({"EMPTY", "none", "None", "dummy"})
 """What local servers are given when they need no key: not secrets."""
 _secrets: tuple[str, ...] = ()  # longest first, so that "user:KEY" goes before "KEY"

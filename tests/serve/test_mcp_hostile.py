@@ -78,6 +78,14 @@ def stdio(tmp_path):
     server.close()
 
 
+def test_a_lone_surrogate_over_stdio_is_plain_text(stdio):
+    stdio.send('{"jsonrpc": "2.0", "id": 5, "method": "tools/call", "params": {"name": '
+               '"scene_info", "arguments": {"scene_id": "x\\ud800"}}}')  # fmt: skip
+    answer = stdio.answer()
+    assert answer is not None and answer["id"] == 5
+    assert answer["result"]["isError"] and "\ufffd" in json.dumps(answer, ensure_ascii=False)
+
+
 @pytest.mark.parametrize(
     ("line", "code", "request_id"),
     [

@@ -539,9 +539,16 @@ class _CheckedLines:
     async def _lines(self) -> Any:
         import json
 
+        from think3d._json import parse_json
+
         async for line in self.source:
             reply = malformed_request_reply(line)
             if reply is None:
+                if "\\u" in line:
+                    # The SDK's parser refuses a lone surrogate escape (legal JSON) and drops
+                    # the request unanswered: it gets the line as our reader read it
+                    # (surrogates as U+FFFD, see think3d._json.parse_json).
+                    line = json.dumps(parse_json(line)[0]) + "\n"
                 yield line
             else:
                 await self.stdout.write(json.dumps(reply) + "\n")
