@@ -8,6 +8,7 @@ import json
 import os
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -291,3 +292,29 @@ def test_a_compiled_module_other_than_its_build_is_never_loaded(tmp_path_factory
     copy.write_bytes(bytes(changed))
     _aot._digest_path(copy).write_text(_aot._digest_path(path).read_text())
     assert _aot._load(copy) is None  # refused before it is mapped: no SIGBUS, no foreign code
+
+
+def test_eval_records_an_item_with_a_lone_surrogate(tmp_path):
+    from think3d.agent import Policy, Think3DAgent
+    from think3d.bench.results import read_results
+    from think3d.bench.runner import run_eval
+    from think3d.bench.samples import Sample
+
+    from .agent.conftest import make_model
+    from .bench.fixtures import png_bytes
+
+    images = []
+    for k in range(2):
+        images.append(str(tmp_path / f"i{k}.png"))
+        Path(images[-1]).write_bytes(png_bytes(k))
+    options = {"A": "left\udcff", "B": "right"}
+    sample = Sample(id="among_\ud800", images=tuple(images), question="Left or right?\ud800",
+                    options=options, answer="B", category="among")  # fmt: skip
+    with ChatServer(responder=lambda body: reply("<answer>B</answer>\ud800")) as server:
+        agent = Think3DAgent(make_model(server), policy=Policy("no-tools"))
+        rows = run_eval([sample], agent, tmp_path / "run", settings={"note": "x\ud800"})
+    assert [r.status for r in rows] == ["answered"]
+    again = read_results(tmp_path / "run")
+    assert [(r.status, r.correct) for r in again] == [("answered", True)]
+    for written in (tmp_path / "run").rglob("*.json*"):
+        written.read_text(encoding="utf-8")  # valid UTF-8 everywhere

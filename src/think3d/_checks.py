@@ -70,3 +70,14 @@ def is_number(value: object) -> TypeGuard[int | float]:
         return False
     # Compared before any float conversion: math.isfinite(10**400) raises OverflowError.
     return abs(value) <= MAX_RECORD_NUMBER and (isinstance(value, int) or math.isfinite(value))
+
+
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+"""The addresses a server may bind without a token: this machine's loopback names, exactly
+(``think3d mcp --http`` and ``think3d view`` alike; another 127.x address needs a token too,
+as a rule that is simple to state and to check)."""
+
+
+def is_loopback(host: str) -> bool:
+    """Whether binding ``host`` needs no token (:data:`LOOPBACK_HOSTS`)."""
+    return host in LOOPBACK_HOSTS

@@ -76,8 +76,9 @@ def test_a_foreign_page_cannot_drive_the_viewer(viewer):
 
 
 def test_beyond_loopback_a_token_is_required(room):
-    with pytest.raises(InvalidInputError, match="--token"):
-        Think3DViewer(room, host="0.0.0.0", port=free_port())
+    for host in ("0.0.0.0", "127.0.0.2"):  # as for think3d mcp: loopback names only
+        with pytest.raises(InvalidInputError, match="--token"):
+            Think3DViewer(room, host=host, port=free_port())
     guarded = Think3DViewer(room, host="127.0.0.1", port=free_port(), token="s3cret-token")
     try:
         assert guarded.url.endswith("/?token=s3cret-token")

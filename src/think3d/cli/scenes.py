@@ -298,7 +298,8 @@ def view(
     ] = None,
 ) -> None:
     """Open an interactive 3D viewer of a scene, an episode or a run's viewpoints (viser)."""
-    from think3d.viz.viewer import Think3DViewer, is_loopback, open_view_inputs
+    from think3d._checks import is_loopback
+    from think3d.viz.viewer import Think3DViewer, open_view_inputs
 
     started = time.perf_counter()
     token = token or os.environ.get("THINK3D_VIEW_TOKEN") or None

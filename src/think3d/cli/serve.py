@@ -68,8 +68,9 @@ def mcp(
     import uvicorn
 
     secret = token or os.environ.get("THINK3D_MCP_TOKEN")
-    loopback = host in ("127.0.0.1", "localhost", "::1")
-    if not loopback and not secret:
+    from think3d._checks import is_loopback
+
+    if not is_loopback(host) and not secret:
         raise Think3DError(
             f"--host {host} exposes the server beyond this machine: set --token or "
             "THINK3D_MCP_TOKEN (clients then send 'Authorization: Bearer TOKEN')"

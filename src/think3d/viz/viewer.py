@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from think3d._checks import is_number
+from think3d._checks import LOOPBACK_HOSTS, is_loopback, is_number
 from think3d._redact import redact_text
 from think3d.agent.tool import (
     RENDER_SIZE,
@@ -46,6 +46,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "INITIAL_VIEW",
+    "MAX_ASKING",
     "ProgressPage",
     "Think3DViewer",
     "ToolPanel",
@@ -55,10 +56,14 @@ __all__ = [
     "episode_tool_results",
     "episode_views",
     "initial_camera",
+    "is_loopback",
     "open_view_inputs",
+    "plain",
     "progress_server",
     "reconstructed_view_inputs",
     "run_views",
+    "serve_viewer",
+    "viewer_url",
 ]
 
 MAX_ASKING = 2
@@ -752,21 +757,6 @@ def progress_server(host: str, port: int, token: str | None = None) -> ProgressP
     return ProgressPage(server, server.gui.add_markdown("**think3d**: reconstructing the scene"))
 
 
-_LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
-
-
-def is_loopback(host: str) -> bool:
-    """Whether binding ``host`` serves this machine only (127.0.0.0/8, ``localhost``, ``::1``)."""
-    import ipaddress
-
-    if host in _LOOPBACK_HOSTS:
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def serve_viewer(host: str, port: int, token: str | None = None) -> Any:
     """A viser server on ``host``:``port`` whose websocket (all a page reads and drives)
     takes only connections from its own pages:
@@ -828,7 +818,7 @@ def _connection_allowed(request: Any, port: int, host: str, token: str | None) -
         return False
     if token:  # the page of this port, under whatever name the machine has: the token says so
         return True
-    return (parts.hostname or "") in {*_LOOPBACK_HOSTS, host}
+    return (parts.hostname or "") in {*LOOPBACK_HOSTS, host}
 
 
 def viewer_url(server: Any, token: str | None = None) -> str:
