@@ -192,13 +192,16 @@ def official_environment() -> Path:
               flush=True)  # fmt: skip
         shutil.rmtree(OFFICIAL_ENV)
     print(f"creating {OFFICIAL_ENV} (once) ...", flush=True)
-    steps = [[sys.executable, "-m", "venv", str(OFFICIAL_ENV)]]
-    steps += [[str(python), "-m", "pip", "install", "-q", *group] for group in OFFICIAL_PACKAGES]
-    for step in steps:
+    steps = [("python -m venv", [sys.executable, "-m", "venv", str(OFFICIAL_ENV)])]
+    steps += [
+        (f"pip install {' '.join(group)}", [str(python), "-m", "pip", "install", "-q", *group])
+        for group in OFFICIAL_PACKAGES
+    ]
+    for label, step in steps:
         done = subprocess.run(step, capture_output=True, text=True, check=False)
         if done.returncode != 0:
             raise SystemExit(
-                f"could not build {OFFICIAL_ENV}: `{' '.join(step[-3:])}` failed:\n"
+                f"could not build {OFFICIAL_ENV}: `{label}` failed:\n"
                 f"{(done.stderr or done.stdout)[-1500:]}\nIs the package index reachable? The "
                 f"half-built folder is removed on the next run (or delete {OFFICIAL_ENV})."
             )

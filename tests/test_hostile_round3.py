@@ -78,7 +78,7 @@ def test_score_from_a_hostile_table_is_a_one_line_error(tmp_path):
 
 def test_a_long_lmms_eval_prompt_is_read_in_linear_time(tmp_path):
     line = {"doc_id": 0, "target": "(A)", "filtered_resps": ["A"],
-            "input": "x\n" * 150_000 + "(A) left\n(B) right"}  # fmt: skip
+            "input": "C. x\n" * 60_000 + "(A) left\n(B) right"}  # fmt: skip
     samples = tmp_path / "samples_blink.jsonl"
     samples.write_text(json.dumps(line) + "\n")
     started = time.perf_counter()
