@@ -187,3 +187,42 @@ def test_the_first_frame_holds_every_viewpoint_of_the_episode(room):
             room, include=[center], margin=2 * viewer.size).position)  # fmt: skip
     finally:
         viewer.stop()
+
+
+def test_headless_chromium_fetches_nothing_that_data_or_a_reply_names(room, tmp_path):
+    import http.server
+    import threading
+
+    from .test_viewer import CHROMIUM, scene_drawn, screenshot
+
+    if CHROMIUM is None:
+        pytest.skip("Chromium is not installed (apt install chromium)")
+    fetched: list[str] = []
+
+    class Recorder(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:  # http.server's naming
+            fetched.append(self.path)
+            self.send_response(404)
+            self.end_headers()
+
+        def log_message(self, *args) -> None:
+            pass
+
+    trap = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Recorder)
+    threading.Thread(target=trap.serve_forever, daemon=True).start()
+    base = f"http://127.0.0.1:{trap.server_address[1]}"
+    from think3d.agent.episode import ModelStep
+    from think3d.models.base import ModelReply
+
+    viewer = Think3DViewer(room, port=free_port(), max_points=20_000,
+                           title=f'<img src="{base}/title.png">')  # fmt: skip
+    try:
+        panel = viewer.open_panel()  # on the shared GUI: every tab shows it
+        hostile = f'<img src="{base}/reply.png"> ![x]({base}/markdown.png)'
+        panel._show_step(ModelStep(ModelReply(text=hostile), ()))
+        screenshot(viewer.url, tmp_path / "shot.png", scene_drawn)
+    finally:
+        viewer.stop()
+        trap.shutdown()
+        trap.server_close()
+    assert fetched == []
