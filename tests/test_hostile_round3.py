@@ -318,3 +318,22 @@ def test_eval_records_an_item_with_a_lone_surrogate(tmp_path):
     assert [(r.status, r.correct) for r in again] == [("answered", True)]
     for written in (tmp_path / "run").rglob("*.json*"):
         written.read_text(encoding="utf-8")  # valid UTF-8 everywhere
+
+
+def test_every_log_record_is_redacted_whatever_its_logger(caplog):
+    import logging
+
+    from think3d._redact import register_secret
+
+    register_secret("sk-logged-key-2718281")
+    with caplog.at_level(logging.INFO):
+        logging.getLogger("think3d.bench.runner").warning(
+            "failed: %s", "echo sk-logged-key-2718281"
+        )
+        logging.getLogger("uvicorn.error").info("sk-logged-key-2718281 in a message")
+        try:
+            raise ValueError("sk-logged-key-2718281")
+        except ValueError:
+            logging.getLogger("mcp.server").exception("a crash")
+    assert "sk-logged" not in caplog.text
+    assert caplog.text.count("***") >= 3

@@ -62,6 +62,32 @@ def register_secret(value: str | None) -> None:
     with _secrets_lock:
         known = set(_secrets) | {f for f in forms if len(f) >= MIN_SECRET_CHARS}
         _secrets = tuple(sorted(known, key=len, reverse=True))
+        _redact_log_records()
+
+
+_factory_installed = False
+
+
+def _redact_log_records() -> None:
+    """From the first registered credential on, every log record of the process is made
+    redacted (message, arguments and traceback text), whichever logger and handler it goes
+    to: a logger's own filter would miss its children's records and other libraries' handlers
+    (uvicorn's, the MCP SDK's). Installed once, wrapping the record factory in place."""
+    global _factory_installed
+    if _factory_installed:
+        return
+    _factory_installed = True
+    previous = logging.getLogRecordFactory()
+    redacting = RedactingFilter()
+
+    def factory(*args: Any, **kwargs: Any) -> logging.LogRecord:
+        record = previous(*args, **kwargs)
+        redacting.filter(record)
+        if record.exc_info and not record.exc_text:
+            record.exc_text = redact_text(logging.Formatter().formatException(record.exc_info))
+        return record
+
+    logging.setLogRecordFactory(factory)
 
 
 def register_url_credentials(url: str | None) -> None:
@@ -159,8 +185,10 @@ class RedactingFilter(logging.Filter):
 
 
 def _redacted(value: object) -> object:
-    """A log argument with its URLs redacted (as text); numbers and URL-free values as they are."""
+    """A log argument with its credentials redacted (as text); numbers and values without any
+    as they are."""
     if isinstance(value, int | float):
         return value
     text = str(value)
-    return redact_text(text) if "://" in text else value
+    redacted = redact_text(text)
+    return redacted if redacted != text else value  # unchanged: the object itself, for %r/%d
