@@ -302,7 +302,8 @@ def build_app(agent: Think3DAgent, settings: ServeSettings) -> Starlette:
             return _error(400, "the client disconnected")
         if isinstance(raw, JSONResponse):
             return raw
-        body, problem = parse_json(raw)
+        # Parsing up to 64 MiB of JSON is CPU work too: off the event loop.
+        body, problem = await anyio.to_thread.run_sync(lambda: parse_json(raw), limiter=limiter)
         if problem is not None:
             return _error(400, f"the body is not JSON ({problem})")
         if isinstance(body, dict) and body.get("stream"):
