@@ -316,6 +316,10 @@ def test_eval_records_an_item_with_a_lone_surrogate(tmp_path):
     assert [r.status for r in rows] == ["answered"]
     again = read_results(tmp_path / "run")
     assert [(r.status, r.correct) for r in again] == [("answered", True)]
+    with ChatServer(responder=lambda body: reply("<answer>B</answer>")) as server:
+        agent = Think3DAgent(make_model(server), policy=Policy("no-tools"))
+        assert run_eval([sample], agent, tmp_path / "run") == []  # resumed: nothing to redo
+        assert server.requests == []
     for written in (tmp_path / "run").rglob("*.json*"):
         written.read_text(encoding="utf-8")  # valid UTF-8 everywhere
 

@@ -12,6 +12,7 @@ from typing import Any
 from think3d._io import atomic_write_json
 from think3d._json import read_json
 from think3d.errors import InvalidInputError
+from think3d.limits import plain_json, plain_text
 
 __all__ = ["Sample", "read_ids", "seeded_subset", "write_ids"]
 
@@ -43,6 +44,16 @@ class Sample:
     source: dict[str, Any] = field(default_factory=dict)
     frames: Callable[[], list[Any]] | None = None
     options_in_question: bool = False
+
+    def __post_init__(self) -> None:
+        # Where a benchmark's text enters evaluation: lone surrogates become U+FFFD once, so
+        # that the id a result line records is the id the next run looks for (resume).
+        for name in ("id", "question", "answer", "category"):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                object.__setattr__(self, name, plain_text(value))
+        if isinstance(self.options, dict):
+            object.__setattr__(self, "options", plain_json(self.options))
 
     @property
     def benchmark(self) -> str:
