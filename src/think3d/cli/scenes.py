@@ -281,7 +281,9 @@ def view(
     max_points: Annotated[
         int, typer.Option(min=1000, help="Points sent to the browser (an even subsample).")
     ] = 300_000,
-    share: Annotated[bool, typer.Option(help="Also make a public viser share URL.")] = False,
+    share: Annotated[
+        bool, typer.Option(help="Also make a public viser share URL (it carries a token).")
+    ] = False,
     model: Annotated[
         str | None,
         typer.Option(help="The model the panel's Ask runs (a model spec, as for ask)."),
@@ -303,10 +305,14 @@ def view(
 
     started = time.perf_counter()
     token = token or os.environ.get("THINK3D_VIEW_TOKEN") or None
+    if share and not token:  # a public URL: only pages that carry the token may connect
+        import secrets
+
+        token = secrets.token_urlsafe(16)
     if not is_loopback(host) and not token:  # before anything is loaded or served
         raise Think3DError(
             f"--host {host} exposes the viewer beyond this machine: set --token or "
-            "THINK3D_VIEW_TOKEN (then open the printed URL, which carries ?token=...)"
+            "THINK3D_VIEW_TOKEN (the printed URL then carries the token)"
         )
     scene_path = paths[0] if paths and len(paths) == 1 and paths[0].suffix == ".npz" else None
     if video is not None or (paths and scene_path is None):
@@ -359,7 +365,10 @@ def view(
         f"{time.perf_counter() - started:.1f} s); Ctrl-C to stop"
     )
     if share:
-        output.print(f"share URL: {viewer.server.request_share_url()}")
+        shared = viewer.server.request_share_url()
+        output.print(
+            f"share URL: {shared.rstrip('/')}/?token={token}" if shared else "no share URL"
+        )
     try:
         while True:
             time.sleep(1.0)

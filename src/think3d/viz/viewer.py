@@ -761,12 +761,12 @@ def serve_viewer(host: str, port: int, token: str | None = None) -> Any:
     """A viser server on ``host``:``port`` whose websocket (all a page reads and drives)
     takes only connections from its own pages:
 
-    * a browser connection whose ``Origin`` is not this server's own page (loopback names of
-      this port) is refused: any web page the user opens could otherwise drive the viewer and
-      read the scene (cross-site websocket hijacking);
-    * with ``token`` (required when ``host`` is not loopback, as for ``think3d mcp``), a
-      connection must carry ``?token=TOKEN`` (open :func:`viewer_url`), compared in constant
-      time.
+    * without ``token``, a browser connection whose ``Origin`` is not this server's own page
+      (the loopback names of this port) is refused: any web page the user opens could
+      otherwise drive the viewer and read the scene (cross-site websocket hijacking);
+    * with ``token`` (required when ``host`` is not loopback, as for ``think3d mcp``, and
+      for a ``--share`` URL), a connection must carry ``?token=TOKEN`` (open
+      :func:`viewer_url`), compared in constant time; a foreign page cannot know it.
 
     Raises:
         InvalidInputError: ``host`` is not loopback and no token is given.
@@ -774,7 +774,7 @@ def serve_viewer(host: str, port: int, token: str | None = None) -> Any:
     if not is_loopback(host) and not token:
         raise InvalidInputError(
             f"--host {host} exposes the viewer beyond this machine: set --token or "
-            "THINK3D_VIEW_TOKEN (then open the printed URL with ?token=...)"
+            "THINK3D_VIEW_TOKEN (the printed URL then carries the token)"
         )
     viser = _viser()
     server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -802,10 +802,9 @@ def _connection_allowed(request: Any, port: int, host: str, token: str | None) -
     import hmac
     from urllib.parse import parse_qs, urlsplit
 
-    if token:
+    if token:  # the token is the proof, whatever name or tunnel (--share) the page came by
         given = parse_qs(urlsplit(request.path).query).get("token", [""])[0]
-        if not hmac.compare_digest(given.encode(), token.encode()):
-            return False
+        return hmac.compare_digest(given.encode(), token.encode())
     origin = request.headers.get("Origin")
     if origin is None:  # not a browser: a browser always sends one on a websocket
         return True
@@ -814,11 +813,11 @@ def _connection_allowed(request: Any, port: int, host: str, token: str | None) -
         origin_port = parts.port or {"http": 80, "https": 443}.get(parts.scheme)
     except ValueError:
         return False
-    if parts.scheme not in ("http", "https") or origin_port != port:
-        return False
-    if token:  # the page of this port, under whatever name the machine has: the token says so
-        return True
-    return (parts.hostname or "") in {*LOOPBACK_HOSTS, host}
+    return (
+        parts.scheme in ("http", "https")
+        and origin_port == port
+        and (parts.hostname or "") in {*LOOPBACK_HOSTS, host}
+    )
 
 
 def viewer_url(server: Any, token: str | None = None) -> str:
