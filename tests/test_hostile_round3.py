@@ -341,3 +341,11 @@ def test_every_log_record_is_redacted_whatever_its_logger(caplog):
             logging.getLogger("mcp.server").exception("a crash")
     assert "sk-logged" not in caplog.text
     assert caplog.text.count("***") >= 3
+
+
+def test_text_that_looks_like_console_markup_is_printed_as_it_is(tmp_path):
+    # rich reads "[/x]" as a closing tag: an error naming such a file was a MarkupError
+    # traceback instead of the one error line.
+    result = think3d("info", "[/oops][link=http://x]y.npz", cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr and "[/oops]" in result.stderr

@@ -17,6 +17,7 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from rich.text import Text
 
 from think3d.errors import Think3DError
 from think3d.limits import MAX_VIDEO_FRAMES
@@ -52,8 +53,17 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-console = Console(stderr=True)
-output = Console()
+# No console markup: what is printed holds text from files, servers and models, where
+# "[/x]" would raise rich's MarkupError (a traceback instead of the one error line) and
+# "[link=…]" would style the terminal. Styles are given as Text parts (:func:`styled`).
+console = Console(stderr=True, markup=False)
+output = Console(markup=False)
+
+
+def styled(style: str, head: str, rest: object = "") -> Text:
+    """``head`` in ``style``, then ``rest`` as plain text (never read as markup)."""
+    return Text.assemble((head, style), f" {rest}" if rest != "" else "")
+
 
 # No default value here: ``None`` is recon.default_backend(), read when the command runs, so
 # that THINK3D_BACKEND sets the default of every command (and of the MCP tool) alike.
@@ -250,4 +260,4 @@ def _progress() -> Progress:
 def _error(message: str) -> None:
     """One line on stderr: newlines in a message (from a file, a server) are flattened."""
     flat = " ".join(message.split())
-    console.print(f"[bold red]error:[/] {flat}", highlight=False, soft_wrap=True, markup=True)
+    console.print(styled("bold red", "error:", flat), highlight=False, soft_wrap=True)

@@ -31,6 +31,7 @@ from think3d.cli._app import (
     app,
     console,
     output,
+    styled,
 )
 from think3d.errors import Think3DError
 from think3d.limits import MAX_TURN_TOKENS
@@ -108,7 +109,7 @@ def ask(
     page = write_trajectory_page(folder)
     choice = episode.answer.choice if episode.answer else None
     output.print(
-        f"answer: [bold]{choice or '(none)'}[/]  ({episode.status}, "
+        f"answer: {choice or '(none)'}  ({episode.status}, "
         f"{len(episode.renders)} renders, {episode.usage.total_tokens} tokens)"
     )
     output.print(f"trajectory: {folder / 'trajectory.json'}  page: {page}")
@@ -128,4 +129,4 @@ def show(
     """Write one self-contained HTML page showing a whole episode."""
     from think3d.viz.trajectory_page import write_trajectory_page
 
-    output.print(f"[green]wrote[/] {write_trajectory_page(trajectory, output_path)}")
+    output.print(styled("green", "wrote", write_trajectory_page(trajectory, output_path)))

@@ -30,6 +30,7 @@ from think3d.cli._app import (
     _progress,
     app,
     output,
+    styled,
 )
 from think3d.errors import Think3DError
 from think3d.limits import MAX_TURN_TOKENS
@@ -92,7 +93,7 @@ def score(
     output.print(scored.table.markdown(decimals=2))
     methods = sorted(scored.methods.items())
     output.print("read by: " + ", ".join(f"{method} {count}" for method, count in methods))
-    output.print(f"[green]wrote[/] {target}")
+    output.print(styled("green", "wrote", target))
 
 
 @app.command("eval")
@@ -243,4 +244,4 @@ def report(
     target = out or folders[0] / "report"
     write_report(folders, target, baseline)
     output.print((target / "report.md").read_text())
-    output.print(f"[green]wrote[/] {target}")
+    output.print(styled("green", "wrote", target))

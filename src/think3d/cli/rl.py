@@ -18,6 +18,7 @@ from think3d.cli._app import (
     app,
     output,
     rl_app,
+    styled,
 )
 
 
@@ -34,9 +35,12 @@ def train_command(
     settings = load_config(config, max_steps=max_steps, output_dir=output_dir)
     trainer = train(settings)
     output.print(
-        f"[green]done[/]: {trainer.state.global_step} steps; logs in "
-        f"{settings.output_dir}/log_history.json (`think3d rl plot "
-        f"{settings.output_dir}`)"
+        styled(
+            "green",
+            "done:",
+            f"{trainer.state.global_step} steps; logs in {settings.output_dir}/log_history.json "
+            f"(`think3d rl plot {settings.output_dir}`)",
+        )
     )
 
 
@@ -78,8 +82,12 @@ def rl_build_data(
     )
     if built.missing:
         output.print(
-            f"[yellow]{len(built.missing)} scenes are not cached yet[/] (e.g. {built.missing[0]}): "
-            "run the other shards, or drop --no-reconstruct, before training"
+            styled(
+                "yellow",
+                f"{len(built.missing)} scenes are not cached yet",
+                f"(e.g. {built.missing[0]}): run the other shards, or drop --no-reconstruct, "
+                "before training",
+            )
         )
 
 
@@ -92,4 +100,4 @@ def rl_plot(
     from think3d.rl.plot import plot_dynamics
 
     target = plot_dynamics(run / "log_history.json", output_path or run / "dynamics.png")
-    output.print(f"[green]wrote[/] {target}")
+    output.print(styled("green", "wrote", target))

@@ -26,6 +26,7 @@ from think3d.cli._app import (
     app,
     console,
     output,
+    styled,
 )
 from think3d.errors import Think3DError
 from think3d.limits import MAX_RENDER_SIDE
@@ -86,9 +87,13 @@ def render(
     elapsed = time.perf_counter() - started
     save_image(result.image, output_path)
     output.print(
-        f"[green]wrote[/] {output_path}  ({result.camera.width}x{result.camera.height}, camera "
-        f"{camera}, {mode}, azimuth {azimuth:g}°, elevation {elevation:g}°, "
-        f"coverage {result.coverage:.0%}, {elapsed * 1000:.1f} ms)"
+        styled(
+            "green",
+            "wrote",
+            f"{output_path}  ({result.camera.width}x{result.camera.height}, camera {camera}, "
+            f"{mode}, azimuth {azimuth:g}°, elevation {elevation:g}°, coverage "
+            f"{result.coverage:.0%}, {elapsed * 1000:.1f} ms)",
+        )
     )
 
 
@@ -119,7 +124,11 @@ def views(
         )
     save_image(sheet, output_path)
     output.print(
-        f"[green]wrote[/] {output_path}  ({len(rows)} camera rows x {len(CANONICAL_VIEWS)} views)"
+        styled(
+            "green",
+            "wrote",
+            f"{output_path}  ({len(rows)} camera rows x {len(CANONICAL_VIEWS)} views)",
+        )
     )
 
 
@@ -143,7 +152,11 @@ def demo_scene(
         if images is not None:
             save_image(photo, images / f"image_{number}.png")
     output.print(
-        f"[green]wrote[/] {output_path}  ({scene.num_points:,} points, {scene.num_cameras} cameras)"
+        styled(
+            "green",
+            "wrote",
+            f"{output_path}  ({scene.num_points:,} points, {scene.num_cameras} cameras)",
+        )
     )
 
 
@@ -186,9 +199,9 @@ def export(
         raise Think3DError("nothing to export; pass --ply FILE and/or --cameras FILE")
     scene = load_scene(scene_path)
     if ply is not None:
-        output.print(f"[green]wrote[/] {scene.export_ply(ply)}")
+        output.print(styled("green", "wrote", scene.export_ply(ply)))
     if cameras is not None:
-        output.print(f"[green]wrote[/] {scene.export_cameras_json(cameras)}")
+        output.print(styled("green", "wrote", scene.export_cameras_json(cameras)))
 
 
 @app.command()
@@ -237,8 +250,12 @@ def warmup() -> None:
         path = _aot.build()
     except Exception as error:  # no compiler, not Linux, a read-only install: the JIT serves
         output.print(
-            f"[yellow]render kernels: not compiled ahead of time[/] ({error}); renders use "
-            "numba's JIT (about 0.4 s more before the first frame of a process)"
+            styled(
+                "yellow",
+                "render kernels: not compiled ahead of time",
+                f"({error}); renders use numba's JIT (about 0.4 s more before the first "
+                "frame of a process)",
+            )
         )
     else:
         if any(not np.array_equal(a, b) for a, b in zip(render_all(), expected, strict=True)):
@@ -249,7 +266,9 @@ def warmup() -> None:
                 "please report this with `think3d --version` and your CPU"
             )
         output.print(f"compiled render kernels: {path}")
-    output.print(f"[green]render kernels ready[/] ({time.perf_counter() - started:.1f} s)")
+    output.print(
+        styled("green", "render kernels ready", f"({time.perf_counter() - started:.1f} s)")
+    )
 
 
 @app.command()
@@ -325,7 +344,7 @@ def view(
         # The page is up before the reconstruction: it says how it goes, as the terminal does.
         page = progress_server(host, port, token)
         server = page.server
-        output.print(f"think3d viewer on [bold]{viewer_url(server, token)}[/] (reconstructing)")
+        output.print(f"think3d viewer on {viewer_url(server, token)} (reconstructing)")
         with console.status("loading images") as status:
             images = load_inputs(paths or [], video, frames)
             options = _backend_options(backend, weights, device, preset)
@@ -361,7 +380,7 @@ def view(
         token=token,
     )
     output.print(
-        f"think3d viewer on [bold]{viewer.url}[/] ({inputs.scene.num_points:,} points, ready in "
+        f"think3d viewer on {viewer.url} ({inputs.scene.num_points:,} points, ready in "
         f"{time.perf_counter() - started:.1f} s); Ctrl-C to stop"
     )
     if share:
