@@ -174,6 +174,9 @@ def test_registered_credentials_are_redacted_everywhere():
     for secret in ("pa$$word-1234", "pa%24%24word-1234", "qk-99887766",
                    base64.b64encode(b"alice:pa$$word-1234").decode()):  # fmt: skip
         assert secret not in cleaned
+    register_url_credentials("http://tok-only-user-5551212@example.test/v1")
+    lone = base64.b64encode(b"tok-only-user-5551212:").decode()
+    assert redact_text(f"Basic {lone} for tok-only-user-5551212") == "Basic *** for ***"
     assert redact_text("EMPTY and none stay") == "EMPTY and none stay"
     from think3d._redact import register_secret
 

@@ -109,6 +109,8 @@ def register_url_credentials(url: str | None) -> None:
         register_secret(base64.b64encode(user_pass.encode("utf-8", "replace")).decode())
     elif username:
         register_secret(username)
+        lone = f"{unquote(username)}:"  # what a client sends for a URL with a user name only
+        register_secret(base64.b64encode(lone.encode("utf-8", "replace")).decode())
     for name, value in query:
         if _SECRET_PARAMETERS.search(name):
             register_secret(value)

@@ -142,8 +142,16 @@ def _table(file: Path) -> list[tuple[int, dict[str, str]]]:
                 f"{file}: reading .xlsx needs openpyxl (pip install openpyxl), or save the "
                 "table as .tsv"
             ) from exc
-        sheet = openpyxl.load_workbook(file, read_only=True).active
-        rows = list(sheet.iter_rows(values_only=True))
+        if not file.is_file():
+            raise InvalidInputError(f"{file}: not a regular file")
+        try:
+            sheet = openpyxl.load_workbook(file, read_only=True).active
+            rows = list(sheet.iter_rows(values_only=True)) if sheet is not None else []
+        except Exception as exc:  # a damaged workbook raises zip, XML and key errors alike
+            raise InvalidInputError(
+                f"{file}: not a readable .xlsx workbook ({type(exc).__name__}); save the table "
+                "as .tsv"
+            ) from None
         header = ["" if cell is None else str(cell) for cell in rows[0]] if rows else []
         return [
             (n, {h: "" if v is None else str(v) for h, v in zip(header, row, strict=False)})
