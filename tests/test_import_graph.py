@@ -16,7 +16,7 @@ SOURCE = Path(think3d.__file__).parent
 
 # Lowest first. A module may import its own layer and the layers below it, never above.
 LAYERS: list[set[str]] = [
-    {"errors", "limits", "_tags", "_redact", "_keys"},
+    {"errors", "limits", "_tags", "_redact", "_keys", "_deprecation"},
     {"_checks", "_io", "_json", "threads"},
     {"scene", "images", "extractors", "_kernels"},
     {"answers", "geometry", "models", "_aot"},

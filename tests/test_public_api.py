@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import importlib
+import json
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import think3d
@@ -100,3 +103,57 @@ def test_the_clis_choice_types_are_the_librarys():
         assert typing.get_args(cli) == typing.get_args(library)
     preset_option = typing.get_args(_app.PresetOption)[0]
     assert typing.get_args(preset_option) == typing.get_args(Preset)
+
+
+PUBLIC = json.loads((Path(__file__).parent / "public_api.json").read_text())
+"""Every public name of a release (module → names): a name may leave ``__all__`` only with a
+deprecation, and a new public name is added here (so that a later removal is caught)."""
+
+
+@pytest.mark.parametrize("name", sorted(PUBLIC))
+def test_no_public_name_disappears_without_a_deprecation(name: str):
+    module = importlib.import_module(name)
+    for symbol in PUBLIC[name]:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert hasattr(module, symbol), (
+                f"{name}.{symbol} was public and is gone: keep it working for one minor version "
+                "with a DeprecationWarning naming its successor (think3d._deprecation)"
+            )
+        if symbol not in module.__all__ and symbol != "extract_answer":  # warns when called
+            assert any(issubclass(w.category, DeprecationWarning) for w in caught), (
+                f"{name}.{symbol} left __all__ without a DeprecationWarning"
+            )
+    added = sorted(set(module.__all__) - set(PUBLIC[name]))
+    assert not added, f"new public names in {name}: add {added} to tests/public_api.json"
+
+
+def test_the_renamed_names_and_keywords_of_the_last_release_still_work():
+    from think3d import recon, render, synthetic
+    from think3d.bench import scoring
+    from think3d.images import load_images
+
+    scene = synthetic.demo_room(48, 36)
+    with pytest.warns(DeprecationWarning, match="think3d.images.load_images"):
+        assert recon.load_images is load_images
+    view, options = render.ViewOptions(), render.RenderOptions()
+    with pytest.warns(DeprecationWarning, match="view_options|render_options"):
+        old = render.render_view(scene, 1, "global", 30.0, 20.0, 64, view=view, options=options)
+    new = render.render_view(scene, 1, "global", 30.0, 20.0, 64, view_options=render.ViewOptions(),
+                             render_options=render.RenderOptions())  # fmt: skip
+    assert np.array_equal(old.image, new.image)
+    camera = scene.camera(1)
+    with pytest.warns(DeprecationWarning, match="render_options"):
+        drawn = render.render_points(scene.points, scene.colors, camera,
+                                     options=render.RenderOptions(splat=2))  # fmt: skip
+    expected = render.render_points(scene.points, scene.colors, camera,
+                                    render_options=render.RenderOptions(splat=2))  # fmt: skip
+    assert np.array_equal(drawn.image, expected.image)
+    with pytest.warns(DeprecationWarning, match="BackendOptions"):
+        backend = recon.create_backend("colmap", threads=1)
+    assert type(backend).__name__ == "ColmapReconstructor"
+    with pytest.raises(render.InvalidInputError, match="view_options= only"):
+        render.render_view(scene, 1, "ego", view=render.ViewOptions(),
+                           view_options=render.ViewOptions())  # fmt: skip
+    with pytest.warns(DeprecationWarning, match="read_answer"):
+        assert scoring.extract_answer("<answer>B</answer>", "blink", "AB") == ("B", "tag")

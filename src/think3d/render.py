@@ -32,6 +32,7 @@ import numpy as np
 
 from think3d._aot import kernels
 from think3d._checks import check_array
+from think3d._deprecation import renamed_keyword
 from think3d._keys import EMPTY_KEY, INDEX_MASK
 from think3d.errors import InvalidInputError
 from think3d.geometry import ViewMode, ViewOptions, make_view
@@ -159,6 +160,7 @@ def render_points(
     camera: Camera,
     *,
     render_options: RenderOptions | None = None,
+    options: RenderOptions | None = None,
 ) -> RenderResult:
     """Draw a colored point cloud with a pinhole camera.
 
@@ -167,10 +169,14 @@ def render_points(
         colors: ``(N, 3)`` uint8 RGB.
         camera: the camera; the output is ``camera.height`` x ``camera.width``.
         render_options: see :class:`RenderOptions`.
+        options: deprecated name of ``render_options`` (removed in 0.3.0).
 
     Returns:
         A :class:`RenderResult` without labels.
     """
+    if options is not None:
+        render_options = renamed_keyword("render_points", "options", options, "render_options",
+                                         render_options)  # fmt: skip
     options = render_options or RenderOptions()
     dims: dict[str, int] = {}
     points_world = check_array("points_world", points_world, ("N", 3), dims=dims, finite=False)
@@ -455,6 +461,8 @@ def render_view(
     view_options: ViewOptions | None = None,
     render_options: RenderOptions | None = None,
     glyphs: bool | None = None,
+    view: ViewOptions | None = None,
+    options: RenderOptions | None = None,
 ) -> RenderResult:
     """Render the Think3D tool's view of a scene.
 
@@ -472,23 +480,29 @@ def render_view(
         glyphs: draw every input camera as a numbered frustum; default: on for global views,
             off for ego views. Glyphs are drawn on top of the points (not occluded), so every
             camera stays findable even behind a wall.
+        view, options: deprecated names of ``view_options`` and ``render_options`` (removed
+            in 0.3.0).
 
     Returns:
         A :class:`RenderResult`; ``labels`` lists the drawn camera numbers and their boxes.
     """
-    options = render_options or _VIEW_DEFAULTS
-    view = make_view(scene, camera, mode, azimuth, elevation, size, view_options=view_options)
-    render_camera = view.camera
-    near = options.near if options.near is not None else 1e-3 * scene.radius
-    if view.near is not None:  # a backed-off global view cuts away what lies in front
-        near = max(near, view.near)
+    if view is not None or options is not None:
+        view_options = renamed_keyword("render_view", "view", view, "view_options", view_options)
+        render_options = renamed_keyword("render_view", "options", options, "render_options",
+                                         render_options)  # fmt: skip
+    chosen = render_options or _VIEW_DEFAULTS
+    made = make_view(scene, camera, mode, azimuth, elevation, size, view_options=view_options)
+    render_camera = made.camera
+    near = chosen.near if chosen.near is not None else 1e-3 * scene.radius
+    if made.near is not None:  # a backed-off global view cuts away what lies in front
+        near = max(near, made.near)
     result = _render(
         scene.points_by_axis,
         scene.packed_colors,
         render_camera,
-        options,
+        chosen,
         near,
-        _point_size(options, scene),
+        _point_size(chosen, scene),
     )
     if glyphs if glyphs is not None else mode == "global":
         highlight = None if isinstance(camera, Camera) else int(camera)

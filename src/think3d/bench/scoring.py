@@ -149,3 +149,20 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
     if not values:
         return float("nan"), float("nan")
     return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def extract_answer(
+    text: str | None,
+    benchmark: str,
+    options: Mapping[str, str] | Sequence[str],
+    *,
+    tag_first: bool = True,
+    lenient: bool | None = None,
+) -> tuple[str | None, str]:
+    """Deprecated: :func:`~think3d.answers.read_answer` (which returns a ``ParsedChoice``);
+    this returns its ``(choice, method)`` as the old function did."""
+    from think3d._deprecation import warn_renamed
+
+    warn_renamed("think3d.bench.scoring.extract_answer", "think3d.answers.read_answer")
+    parsed = read_answer(text, options, benchmark, tag_first=tag_first, lenient=lenient)
+    return parsed.choice, parsed.method

@@ -93,7 +93,9 @@ def __getattr__(name: str) -> Any:
             ) from exc
         globals()[name] = value
         return value
-    raise AttributeError(f"module 'think3d.recon' has no attribute {name!r}")
+    from think3d._deprecation import moved_attribute
+
+    return moved_attribute(__name__, name)  # load_images, sample_video_frames: moved
 
 
 register_backend("pi3", _pi3)

@@ -149,9 +149,24 @@ def available_backends() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def create_backend(options: BackendOptions | None = None) -> Reconstructor:
+def create_backend(options: BackendOptions | str | None = None, **legacy: Any) -> Reconstructor:
     """Build a registered backend (``None``: the default one); unknown names list the known
-    ones. Building is cheap: networks load on the first reconstruction."""
+    ones. Building is cheap: networks load on the first reconstruction.
+
+    ``create_backend("da3", device="cpu")`` (a name and keywords) is the deprecated form of
+    ``create_backend(BackendOptions(name="da3", device="cpu"))`` (removed in 0.3.0)."""
+    if isinstance(options, str) or legacy:
+        from think3d._deprecation import warn_renamed
+
+        warn_renamed("create_backend(name, **options)", "create_backend(BackendOptions(...))")
+        fields = {f.name for f in dataclasses.fields(BackendOptions)} - {"name"}
+        unknown = sorted(set(legacy) - fields)
+        if unknown or (options is not None and not isinstance(options, str)):
+            raise InvalidInputError(
+                f"create_backend: unknown option(s) {', '.join(unknown) or 'with BackendOptions'}"
+                f"; pass BackendOptions({', '.join(sorted(fields))}, name=...)"
+            )
+        options = BackendOptions(name=options or default_backend(), **legacy)
     options = options or BackendOptions()
     if options.name not in _REGISTRY:
         raise InvalidInputError(
