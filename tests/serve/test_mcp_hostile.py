@@ -195,3 +195,19 @@ def test_named_points_and_what_an_error_lists_are_bounded():
     with pytest.raises(InvalidInputError) as caught:
         book.place(scene, "P1")
     assert len(str(caught.value)) < 1_000 and "earlier" in str(caught.value)
+
+
+def test_an_http_body_over_the_sdks_limit_is_refused_as_it_passes(tmp_path):
+    import urllib.error
+    import urllib.request
+
+    from .conftest import running
+
+    app = whole_bodies(build_mcp_server(SceneStore(roots=[tmp_path])).streamable_http_app())
+    with running(app) as base:
+        request = urllib.request.Request(f"{base}/mcp", data=b"x" * (5 * 1024 * 1024),
+                                         headers={"content-type": "application/json"})  # fmt: skip
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(request, timeout=30)
+    refused.value.close()
+    assert refused.value.code == 413

@@ -42,7 +42,7 @@ from think3d.errors import (
     Think3DError,
 )
 from think3d.images import decode_image, encode_image, sample_video_frames
-from think3d.limits import MAX_REQUEST_BYTES, MAX_REQUEST_IMAGES, MAX_REQUEST_PIXELS, echo
+from think3d.limits import MAX_REQUEST_IMAGES, MAX_REQUEST_PIXELS, echo
 from think3d.recon.base import STAGES, BackendOptions, BackendPool, default_backend
 from think3d.recon.cache import SceneCache
 from think3d.scene import Scene, load_scene
@@ -51,6 +51,7 @@ try:
     from mcp.server.mcpserver import Context, MCPServer
     from mcp.server.mcpserver.exceptions import ToolError as MCPToolError
     from mcp.server.mcpserver.exceptions import UnexpectedToolError
+    from mcp.server.transport_security import DEFAULT_MAX_REQUEST_BODY_SIZE
     from pydantic import ValidationError
 except ImportError as exc:  # the CLI imports this module only for `think3d mcp`
     raise MissingDependencyError(
@@ -600,10 +601,11 @@ async def run_stdio(server: MCPServer) -> None:
             await lowlevel.run(read_stream, write_stream, lowlevel.create_initialization_options())
 
 
-def whole_bodies(app: Any, max_bytes: int = MAX_REQUEST_BYTES) -> Any:
+def whole_bodies(app: Any, max_bytes: int = DEFAULT_MAX_REQUEST_BODY_SIZE) -> Any:
     """An ASGI wrapper that reads each POST body whole before ``app`` sees it: a client that
     drops its connection mid-body is let go with a debug line (the SDK logged a traceback per
-    such client), and a body over ``max_bytes`` is answered 413 at once."""
+    such client), and a body over ``max_bytes`` (the SDK's own limit, 4 MiB: MCP calls name
+    files, they do not carry them) is answered 413 as soon as it passes it."""
     import logging
 
     logger = logging.getLogger(__name__)
