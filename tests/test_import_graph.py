@@ -94,3 +94,9 @@ def test_no_import_cycles():
         if module not in state:
             visit(module, [module])
     assert cycles == []
+
+
+def test_the_viewer_only_draws():
+    """Reading inputs (bench, recon) lives in viz.inputs; the viewer imports neither."""
+    imported = imports()["think3d.viz.viewer"]
+    assert not {m for m in imported if area(m) in ("bench", "recon")}, imported

@@ -320,7 +320,8 @@ def view(
 ) -> None:
     """Open an interactive 3D viewer of a scene, an episode or a run's viewpoints (viser)."""
     from think3d._checks import is_loopback
-    from think3d.viz.viewer import Think3DViewer, open_view_inputs
+    from think3d.viz.inputs import open_view_inputs
+    from think3d.viz.viewer import Think3DViewer
 
     started = time.perf_counter()
     token = token or os.environ.get("THINK3D_VIEW_TOKEN") or None
@@ -338,7 +339,8 @@ def view(
         # Images (or a video): reconstructed through the cache.
         from think3d.images import load_inputs
         from think3d.recon import create_backend
-        from think3d.viz.viewer import progress_server, reconstructed_view_inputs, viewer_url
+        from think3d.viz.access import progress_server, viewer_url
+        from think3d.viz.inputs import reconstructed_view_inputs
 
         _check_inputs(paths, video)
         # The page is up before the reconstruction: it says how it goes, as the terminal does.

@@ -9,6 +9,10 @@ slider steps through them; the spatial tools' results are drawn too (named point
 markers, each ``camera_pose`` as a line from the reference camera to the camera, the map in the
 panel, every call's JSON); with an eval run, every requested viewpoint of the run is drawn.
 The panel's "top-down map" button runs the ``top_down_map`` tool on the scene.
+
+What to show is read by :mod:`think3d.viz.inputs` (scene files, trajectories, runs, images
+through the cache) and who may connect is decided by :mod:`think3d.viz.access`: this module
+only draws, and imports neither the benchmarks nor the reconstruction.
 """
 
 from __future__ import annotations
@@ -16,14 +20,14 @@ from __future__ import annotations
 import json
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from think3d._checks import LOOPBACK_HOSTS, is_loopback, is_number
+from think3d._checks import is_loopback, is_number
 from think3d._redact import redact_text
 from think3d.agent.tool import (
     RENDER_SIZE,
@@ -33,20 +37,37 @@ from think3d.agent.tool import (
     render_tool_view,
     tool_view_camera,
 )
-from think3d.agent.trajectory import Trajectory, load_trajectory
-from think3d.errors import InvalidInputError, MissingDependencyError
 from think3d.geometry import gravity_up, make_view
-from think3d.images import decode_image, load_image
 from think3d.render import RenderOptions, render_scene
 from think3d.scene import Camera, Scene
 
+# Reading what to show, and guarding who may connect, live in modules of their own; their
+# names stay importable from here (the viewer's public API of 0.1).
+from think3d.viz.access import (
+    ProgressPage,
+    _viser,
+    progress_server,
+    serve_viewer,
+    viewer_url,
+)
+from think3d.viz.inputs import (
+    EpisodeView,
+    ToolResultView,
+    ViewInputs,
+    episode_tool_results,
+    episode_views,
+    open_view_inputs,
+    reconstructed_view_inputs,
+    run_views,
+)
+
 if TYPE_CHECKING:
     from think3d.agent.build import AgentSettings
-    from think3d.bench.results import ResultRow
 
 __all__ = [
     "INITIAL_VIEW",
     "MAX_ASKING",
+    "EpisodeView",
     "ProgressPage",
     "Think3DViewer",
     "ToolPanel",
@@ -75,62 +96,6 @@ _VIRTUAL_COLOR = (220, 30, 30)
 _RENDER_COLOR = (30, 160, 60)
 _POINT_COLOR = (230, 20, 20)
 _POSE_COLOR = (250, 180, 0)
-
-
-@dataclass(frozen=True)
-class ToolResultView:
-    """A spatial tool's result in an episode: the tool, its sentence, its JSON object and
-    (for the map) its saved image."""
-
-    tool: str
-    text: str
-    data: Mapping[str, Any]
-    image: np.ndarray | None = None
-
-
-def episode_tool_results(trajectory: Trajectory) -> list[ToolResultView]:
-    """A saved episode's spatial tool results, in order."""
-    return [
-        ToolResultView(
-            step.tool,
-            step.text,
-            step.result or {},
-            load_image(step.image.path) if step.image and step.image.path else None,
-        )
-        for step in trajectory.tool_results
-    ]
-
-
-def _viser() -> Any:
-    try:
-        import viser
-    except ImportError as exc:
-        raise MissingDependencyError(
-            "think3d view needs viser: pip install 'think3d[viewer]'"
-        ) from exc
-    return viser
-
-
-@dataclass(frozen=True)
-class EpisodeView:
-    """One render of an episode: its number, arguments, caption and saved image (if any)."""
-
-    number: int
-    args: RenderArgs
-    caption: str
-    image: np.ndarray | None = None
-
-
-def episode_views(trajectory: Trajectory) -> list[EpisodeView]:
-    """A saved episode's renders, in order (a render's image only when the trajectory's own
-    folder holds it: :func:`~think3d.agent.trajectory.load_trajectory` decides)."""
-    views: list[EpisodeView] = []
-    for step in trajectory.renders:
-        assert step.arguments is not None  # what Trajectory.renders means
-        image = load_image(step.image.path) if step.image and step.image.path else None
-        number = step.render_number or len(views) + 1
-        views.append(EpisodeView(number, step.arguments, step.text, image))
-    return views
 
 
 # Links and images need brackets, code spans backticks; emphasis is only formatting.
@@ -711,192 +676,3 @@ def _camera_number(value: object, scene: Scene) -> int | None:
 def _thumbnail(width: int, height: int, long_side: int = 160) -> tuple[int, int]:
     scale = long_side / max(width, height)
     return max(1, round(width * scale)), max(1, round(height * scale))
-
-
-def run_views(results: Sequence[ResultRow]) -> list[EpisodeView]:
-    """Every viewpoint a run's results requested, numbered in order (captioned by sample)."""
-    views: list[EpisodeView] = []
-    for row in results:
-        for args in row.views:
-            views.append(EpisodeView(len(views) + 1, args, row.id))
-    return views
-
-
-@dataclass(frozen=True)
-class ViewInputs:
-    """What ``think3d view`` shows: a scene, its input images, renders or viewpoints."""
-
-    scene: Scene
-    images: list[np.ndarray] | None = None
-    views: list[EpisodeView] = field(default_factory=list)
-    title: str = "think3d"
-    heatmap: np.ndarray | None = None
-    tool_results: list[ToolResultView] = field(default_factory=list)
-
-
-@dataclass
-class ProgressPage:
-    """A viser server that already serves a page saying how a reconstruction goes; hand its
-    ``server`` to :class:`Think3DViewer` once the scene is made."""
-
-    server: Any
-    line: Any
-
-    def update(self, stage: str) -> None:
-        """Say the stage (``"done"``: the line goes, the scene comes)."""
-        if stage == "done":
-            self.line.remove()
-        else:
-            self.line.content = f"**think3d**: reconstructing the scene: {stage} ..."
-
-
-def progress_server(host: str, port: int, token: str | None = None) -> ProgressPage:
-    """The page of a reconstruction in progress on ``host``:``port`` (guarded as
-    :func:`serve_viewer` guards)."""
-    server = serve_viewer(host, port, token)
-    return ProgressPage(server, server.gui.add_markdown("**think3d**: reconstructing the scene"))
-
-
-def serve_viewer(host: str, port: int, token: str | None = None) -> Any:
-    """A viser server on ``host``:``port`` whose websocket (all a page reads and drives)
-    takes only connections from its own pages:
-
-    * without ``token``, a browser connection whose ``Origin`` is not this server's own page
-      (the loopback names of this port) is refused: any web page the user opens could
-      otherwise drive the viewer and read the scene (cross-site websocket hijacking);
-    * with ``token`` (required when ``host`` is not loopback, as for ``think3d mcp``, and
-      for a ``--share`` URL), a connection must carry ``?token=TOKEN`` (open
-      :func:`viewer_url`), compared in constant time; a foreign page cannot know it.
-
-    Raises:
-        InvalidInputError: ``host`` is not loopback and no token is given.
-    """
-    if not is_loopback(host) and not token:
-        raise InvalidInputError(
-            f"--host {host} exposes the viewer beyond this machine: set --token or "
-            "THINK3D_VIEW_TOKEN (the printed URL then carries the token)"
-        )
-    viser = _viser()
-    server = viser.ViserServer(host=host, port=port, verbose=False)
-    refused: set[int] = set()
-    server._think3d_refused = refused  # read by Think3DViewer._connect
-    sockets = server._websock_server  # viser 1.1: its websocket layer (pinned in pyproject)
-
-    async def guard(connection: Any) -> None:
-        live = sockets._live_connections.get(connection.client_id)
-        request = getattr(live, "request", None)
-        if request is None:
-            return
-        if not _connection_allowed(request, server.get_port(), host, token):
-            refused.add(connection.client_id)
-            await live.close(1008, "refused: not this viewer's page (origin or token)")
-
-    # First of the connect callbacks (viser builds a client's handle in a later one), and
-    # awaited before the connection's messages are read: a refused client never acts.
-    sockets._client_connect_cb.insert(0, guard)
-    return server
-
-
-def _connection_allowed(request: Any, port: int, host: str, token: str | None) -> bool:
-    """Whether a websocket handshake comes from this viewer's own page (see serve_viewer)."""
-    import hmac
-    from urllib.parse import parse_qs, urlsplit
-
-    if token:  # the token is the proof, whatever name or tunnel (--share) the page came by
-        given = parse_qs(urlsplit(request.path).query).get("token", [""])[0]
-        return hmac.compare_digest(given.encode(), token.encode())
-    origin = request.headers.get("Origin")
-    if origin is None:  # not a browser: a browser always sends one on a websocket
-        return True
-    try:
-        parts = urlsplit(origin)
-        origin_port = parts.port or {"http": 80, "https": 443}.get(parts.scheme)
-    except ValueError:
-        return False
-    return (
-        parts.scheme in ("http", "https")
-        and origin_port == port
-        and (parts.hostname or "") in {*LOOPBACK_HOSTS, host}
-    )
-
-
-def viewer_url(server: Any, token: str | None = None) -> str:
-    """The address to open: ``http://host:port`` (``?token=…`` with a token)."""
-    host = server.get_host()
-    shown = f"[{host}]" if ":" in host else host
-    return f"http://{shown}:{server.get_port()}" + (f"/?token={token}" if token else "")
-
-
-def reconstructed_view_inputs(
-    images: Sequence[Any],
-    reconstructor: Any,
-    progress: Any = None,
-    title: str = "think3d",
-) -> ViewInputs:
-    """``think3d view photos/*.jpg``: the images reconstructed through the cache (a second
-    look is free), shown with their photos on the frustums."""
-    from think3d.recon import reconstruct
-
-    result = reconstruct(list(images), reconstructor, progress=progress)
-    loaded = [np.asarray(image) for image in images]
-    return ViewInputs(result.scene, loaded, title=title)
-
-
-def open_view_inputs(
-    scene_path: Path | None,
-    trajectory: Path | None = None,
-    run: Path | None = None,
-    sample: str | None = None,
-) -> ViewInputs:
-    """Resolve ``think3d view``'s arguments: a scene file; an episode (its scene from the
-    reconstruction cache, or ``scene_path``); or a run (one sample's scene, every viewpoint)."""
-    from think3d._io import inside
-    from think3d.recon.cache import SceneCache
-    from think3d.scene import load_scene
-
-    if run is not None:
-        from think3d.bench.report import heatmap_counts, heatmap_png
-        from think3d.bench.results import read_results
-
-        rows = [r for r in read_results(run) if r.trajectory]
-        if not rows:
-            raise InvalidInputError(f"{run}: no results with a saved trajectory")
-        chosen = next((r for r in rows if r.id == sample), None) if sample else rows[0]
-        if chosen is None:
-            raise InvalidInputError(f"{run}: no sample {sample!r}")
-        assert chosen.trajectory is not None  # rows were filtered on it
-        episode = open_view_inputs(scene_path, inside(run, chosen.trajectory))
-        heatmap = decode_image(heatmap_png(heatmap_counts(rows), run.name), "heatmap")
-        title = f"{run.name}: all viewpoints on {chosen.id}"
-        return ViewInputs(episode.scene, episode.images, run_views(rows), title, heatmap)
-    if trajectory is not None:
-        saved = load_trajectory(trajectory)
-        scene: Scene | None = None
-        if scene_path is not None:
-            scene = load_scene(scene_path)
-        else:
-            key = saved.reconstruction.get("key")
-            try:  # the key is the trajectory's word: the cache refuses one that is not a digest
-                scene = SceneCache().get(key) if isinstance(key, str) else None
-            except InvalidInputError:
-                scene = None
-            if scene is None:
-                raise InvalidInputError(
-                    f"{trajectory}: its scene is not in the reconstruction cache; pass the scene "
-                    "file (think3d view SCENE.npz --trajectory ...)"
-                )
-        paths = [image.path for image in saved.images]
-        images = [load_image(p) for p in paths if p is not None]
-        usable = images if len(images) == len(paths) == scene.num_cameras else None
-        return ViewInputs(
-            scene,
-            usable,
-            episode_views(saved),
-            f"episode {saved.task_id}",
-            tool_results=episode_tool_results(saved),
-        )
-    if scene_path is None:
-        raise InvalidInputError(
-            "give a scene file, images (or --video), --trajectory DIR or --run DIR"
-        )
-    return ViewInputs(load_scene(scene_path), title=scene_path.name)
