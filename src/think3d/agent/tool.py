@@ -330,10 +330,12 @@ class ToolError:
     message: str
 
 
-def caption(render_number: int, args: RenderArgs) -> str:
-    """``Render 2: camera 3, global, azimuth 45°, elevation 30°``."""
+def caption(render_number: int, args: RenderArgs, anchor: str | None = None) -> str:
+    """``Render 2: camera 3, global, azimuth 45°, elevation 30°``; ``anchor`` names the
+    viewpoint the view turns about when it is not the argument's camera (Table 3 row 1:
+    ``"default viewpoint"``)."""
     return (
-        f"Render {render_number}: camera {args.camera}, {args.mode}, azimuth "
+        f"Render {render_number}: {anchor or f'camera {args.camera}'}, {args.mode}, azimuth "
         f"{args.azimuth:g}°, elevation {args.elevation:g}°"
     )
 
@@ -503,9 +505,8 @@ def render_tool_view(
     available, a further call being refused (:func:`refusal`).
     """
     anchor = _anchor(spec, scene, args)
-    text = caption(number, args)
-    if isinstance(anchor, Camera):  # Table 3 row 1: no input camera is the anchor
-        text = text.replace(f"camera {args.camera}", "default viewpoint")
+    # Table 3 row 1: no input camera is the anchor.
+    text = caption(number, args, "default viewpoint" if isinstance(anchor, Camera) else None)
     if budget is not None and number == budget:
         from think3d.agent.prompts import render_prompt
 

@@ -261,8 +261,13 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         ),
     )
 
-    def fail(exc: Exception) -> MCPToolError:
-        return MCPToolError(str(exc))
+    async def run_tool(work: Any) -> Any:
+        """``work()`` in a worker (:meth:`SceneStore.run`); what it refuses (bad input, a file
+        it cannot read) is the tool's one-line error: the one error path of every tool."""
+        try:
+            return await store.run(work)
+        except (Think3DError, OSError) as exc:
+            raise MCPToolError(str(exc)) from None
 
     @server.tool()
     async def reconstruct(
@@ -292,10 +297,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
             reconstructor = store.backends.get(options)
             return run_reconstruction(inputs, reconstructor, progress=progress)
 
-        try:
-            result = await store.run(work)
-        except (Think3DError, OSError) as exc:
-            raise fail(exc) from None
+        result = await run_tool(work)
         store.add(result.key, result.scene)
         return {**summary(result.key, result.scene), "cache_hit": result.cache_hit}
 
@@ -315,10 +317,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
                 store.cache.put(scene_id, scene)
             return scene_id, scene
 
-        try:
-            scene_id, scene = await store.run(work)
-        except (Think3DError, OSError) as exc:
-            raise fail(exc) from None
+        scene_id, scene = await run_tool(work)
         return summary(store.add(scene_id, scene), scene)
 
     async def agent_tool(scene_id: Any, name: ToolName, arguments: dict[str, Any]) -> Any:
@@ -327,10 +326,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         JSON object as the structured content."""
         if not isinstance(scene_id, str):
             raise MCPToolError("Error: scene_id must be the text reconstruct or open_scene gave")
-        try:
-            scene = await store.run(lambda: store.get(scene_id))
-        except Think3DError as exc:
-            raise fail(exc) from None
+        scene = await run_tool(lambda: store.get(scene_id))
         given = {key: value for key, value in arguments.items() if value is not None}
         checked = SPATIAL_TOOLS.validate(name, given, scene.num_cameras)
         if isinstance(checked, ToolError):
@@ -411,11 +407,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
     async def scene_info(scene_id: str) -> dict[str, Any]:
         """Cameras, point count and bounds of a scene (also one another think3d process made:
         scenes are found in the reconstruction cache)."""
-        try:
-            scene = await store.run(lambda: store.get(scene_id))
-        except Think3DError as exc:
-            raise fail(exc) from None
-        return summary(scene_id, scene)
+        return summary(scene_id, await run_tool(lambda: store.get(scene_id)))
 
     @server.tool()
     async def list_scenes() -> list[dict[str, Any]]:
