@@ -53,15 +53,21 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     atomic_write_bytes(path, plain_text(redact_text(text)).encode("utf-8"))
 
 
-def atomic_write_json(path: str | os.PathLike[str], value: Any, indent: int | None = 2) -> None:
-    """Write ``value`` as JSON to ``path`` atomically, every string in it redacted
-    (:func:`~think3d._redact.redact_json`)."""
+def json_text(value: Any, *, indent: int | None = None, allow_nan: bool = True) -> str:
+    """``value`` as the JSON text think3d writes anywhere (files, result lines, HTTP bodies):
+    every string redacted (:func:`~think3d._redact.redact_json`), lone surrogates replaced,
+    non-ASCII text kept as it is."""
     import json
 
     from think3d._redact import redact_json
 
-    text = json.dumps(redact_json(value), indent=indent, ensure_ascii=False)
-    atomic_write_bytes(path, (plain_text(text) + "\n").encode("utf-8"))
+    text = json.dumps(redact_json(value), indent=indent, ensure_ascii=False, allow_nan=allow_nan)
+    return plain_text(text)
+
+
+def atomic_write_json(path: str | os.PathLike[str], value: Any, indent: int | None = 2) -> None:
+    """Write ``value`` as JSON to ``path`` atomically (:func:`json_text`)."""
+    atomic_write_bytes(path, (json_text(value, indent=indent) + "\n").encode("utf-8"))
 
 
 def writable_folder(path: str | os.PathLike[str], what: str) -> Path:

@@ -21,6 +21,8 @@ import threading
 from typing import Any
 from urllib.parse import parse_qsl, quote, unquote, urlencode, urlsplit, urlunsplit
 
+from think3d.limits import map_strings
+
 __all__ = [
     "REDACTED",
     "RedactingFilter",
@@ -161,13 +163,7 @@ def redact_text(text: str) -> str:
 def redact_json(value: Any) -> Any:
     """A JSON value (dicts, lists, strings, numbers) with :func:`redact_text` applied to every
     string in it, keys included: what every JSON file and response body is written from."""
-    if isinstance(value, str):
-        return redact_text(value)
-    if isinstance(value, dict):
-        return {redact_json(k): redact_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [redact_json(v) for v in value]
-    return value
+    return map_strings(value, redact_text)
 
 
 def _redact_parameter(match: re.Match[str]) -> str:

@@ -9,6 +9,7 @@ raise their limit where a user knows better (``load_scene(path, max_points=...)`
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from typing import Any
 
 __all__ = [
@@ -31,6 +32,7 @@ __all__ = [
     "URL_FETCH_SECONDS",
     "bounded",
     "echo",
+    "map_strings",
     "plain_json",
     "plain_text",
 ]
@@ -131,12 +133,18 @@ def plain_text(text: str) -> str:
     return _LONE_SURROGATE.sub("\ufffd", text) if _LONE_SURROGATE.search(text) else text
 
 
+def map_strings(value: Any, function: Callable[[str], str]) -> Any:
+    """A JSON value (dicts, lists or tuples, strings, numbers) with ``function`` applied to
+    every string in it, keys included; tuples become lists, as JSON writes them."""
+    if isinstance(value, str):
+        return function(value)
+    if isinstance(value, dict):
+        return {map_strings(k, function): map_strings(v, function) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [map_strings(v, function) for v in value]
+    return value
+
+
 def plain_json(value: Any) -> Any:
     """A parsed JSON value with :func:`plain_text` applied to every string in it."""
-    if isinstance(value, str):
-        return plain_text(value)
-    if isinstance(value, dict):
-        return {plain_json(k): plain_json(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [plain_json(v) for v in value]
-    return value
+    return map_strings(value, plain_text)

@@ -11,7 +11,6 @@ alone.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import threading
@@ -23,8 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from think3d._io import atomic_write_json, safe_name
-from think3d._redact import redact_json
+from think3d._io import atomic_write_json, json_text, safe_name
 from think3d.agent import SceneSource, Task, Think3DAgent
 from think3d.agent.episode import Episode, ObservationStep
 from think3d.bench.results import RESULTS, RETRIED, ResultRow, read_results
@@ -65,8 +63,7 @@ class _Appender:
                 handle.write(b"\n")
 
     def append(self, row: ResultRow) -> None:
-        line = json.dumps(redact_json(row.to_json()), ensure_ascii=False)
-        data = (line + "\n").encode("utf-8", "replace")
+        data = (json_text(row.to_json()) + "\n").encode("utf-8")
         # One write per line, fsynced: a crash loses at most the line being written, and a
         # torn line is skipped by read_results (its job runs again).
         with self._lock, self._path.open("ab") as handle:

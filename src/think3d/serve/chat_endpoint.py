@@ -29,7 +29,6 @@ import base64
 import binascii
 import http.client
 import ipaddress
-import json
 import logging
 import socket
 import time
@@ -42,8 +41,8 @@ from typing import Any
 
 import anyio
 
+from think3d._io import json_text
 from think3d._json import parse_json
-from think3d._redact import redact_json
 from think3d.agent import Task, Think3DAgent
 from think3d.answers import listed_options
 from think3d.errors import InvalidInputError, MissingDependencyError, Think3DError
@@ -98,13 +97,12 @@ class ServeSettings:
 
 
 class _Response(JSONResponse):
-    """A JSON response written through the one redaction (:func:`~think3d._redact.redact_json`):
+    """A JSON response written as every JSON think3d writes (:func:`~think3d._io.json_text`):
     a backend's message, a model spec or a URL in any body of any status never carries a
-    credential; text that cannot be UTF-8 is replaced, never a crash."""
+    credential; a lone surrogate is replaced, never a crash."""
 
     def render(self, content: Any) -> bytes:
-        text = json.dumps(redact_json(content), ensure_ascii=False, allow_nan=False)
-        return text.encode("utf-8", "replace")
+        return json_text(content, allow_nan=False).encode("utf-8")
 
 
 def _error(
