@@ -166,18 +166,19 @@ class Think3DAgent:
         return images or (self.max_tool_calls > 0 and bool(self.toolset.text_tools))
 
     @property
-    def needs_scene(self) -> bool:
-        """An episode may render: the model has the tool, or the policy injects views."""
+    def _injected_views(self) -> int:
+        """Views the policy renders itself before the first model turn (the baselines)."""
         injected = {
             "fixed": len(self.policy.fixed_views),
             "random": self.policy.random_views,
             "random-uniform": self.policy.random_views,
         }
-        return (
-            self.uses_tools
-            or injected.get(self.policy.name, 0) > 0
-            or self.policy.name == "geometry"
-        )
+        return injected.get(self.policy.name, 0)
+
+    @property
+    def needs_scene(self) -> bool:
+        """An episode may render: the model has the tool, or the policy injects views."""
+        return self.uses_tools or self._injected_views > 0 or self.policy.name == "geometry"
 
     def scene_for(self, images: Sequence[ImageInput]) -> SceneSource:
         """The scene of a task over ``images``: reconstructed on the first render, through the
@@ -252,11 +253,8 @@ class Think3DAgent:
         if self.max_images is None:
             return
         inputs = len(task.images)
-        injected = {"fixed": len(self.policy.fixed_views), "random": self.policy.random_views,
-                    "random-uniform": self.policy.random_views}  # fmt: skip
-        renders = (self.uses_tools and self.max_renders > 0 and self.toolset.draws_images) or (
-            injected.get(self.policy.name, 0) > 0
-        )
+        model_renders = self.uses_tools and self.max_renders > 0 and self.toolset.draws_images
+        renders = model_renders or self._injected_views > 0
         if inputs > self.max_images or (renders and inputs >= self.max_images):
             need = inputs + 1 if renders else inputs
             raise InvalidInputError(

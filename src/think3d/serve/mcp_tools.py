@@ -476,13 +476,17 @@ def malformed_request_reply(line: str) -> dict[str, Any] | None:
       validation refuses: -32600 with its ``id``;
     * a notification (no ``id``) is never answered, as JSON-RPC says.
     """
-    from mcp_types import jsonrpc_message_adapter
-
     from think3d._json import parse_json
 
     if not line.strip():
         return None
-    value, problem = parse_json(line)
+    return _reply_to(*parse_json(line))
+
+
+def _reply_to(value: Any, problem: str | None) -> dict[str, Any] | None:
+    """:func:`malformed_request_reply` of a line already parsed (``parse_json``'s result)."""
+    from mcp_types import jsonrpc_message_adapter
+
     if problem is not None:
         return _rpc_error(None, _PARSE_ERROR, f"Parse error: the line is not JSON ({problem})")
     if not isinstance(value, dict):
@@ -535,13 +539,17 @@ class _CheckedLines:
         from think3d._json import parse_json
 
         async for line in self.source:
-            reply = malformed_request_reply(line)
+            if not line.strip():
+                yield line
+                continue
+            value, problem = parse_json(line)  # once, for the check and for a rewrite
+            reply = _reply_to(value, problem)
             if reply is None:
                 if "\\u" in line:
                     # The SDK's parser refuses a lone surrogate escape (legal JSON) and drops
                     # the request unanswered: it gets the line as our reader read it
                     # (surrogates as U+FFFD, see think3d._json.parse_json).
-                    line = json.dumps(parse_json(line)[0]) + "\n"
+                    line = json.dumps(value) + "\n"
                 yield line
             else:
                 await self.stdout.write(json.dumps(reply) + "\n")
