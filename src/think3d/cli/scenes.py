@@ -319,7 +319,7 @@ def view(
     ] = None,
 ) -> None:
     """Open an interactive 3D viewer of a scene, an episode or a run's viewpoints (viser)."""
-    from think3d._checks import is_loopback
+    from think3d.viz.access import check_access
     from think3d.viz.inputs import open_view_inputs
     from think3d.viz.viewer import Think3DViewer
 
@@ -329,11 +329,7 @@ def view(
         import secrets
 
         token = secrets.token_urlsafe(16)
-    if not is_loopback(host) and not token:  # before anything is loaded or served
-        raise Think3DError(
-            f"--host {host} exposes the viewer beyond this machine: set --token or "
-            "THINK3D_VIEW_TOKEN (the printed URL then carries the token)"
-        )
+    check_access(host, token)  # before anything is loaded or served
     scene_path = paths[0] if paths and len(paths) == 1 and paths[0].suffix == ".npz" else None
     if video is not None or (paths and scene_path is None):
         # Images (or a video): reconstructed through the cache.

@@ -10,7 +10,7 @@ from typing import Any
 from think3d._checks import LOOPBACK_HOSTS, is_loopback
 from think3d.errors import InvalidInputError, MissingDependencyError
 
-__all__ = ["ProgressPage", "progress_server", "serve_viewer", "viewer_url"]
+__all__ = ["ProgressPage", "check_access", "progress_server", "serve_viewer", "viewer_url"]
 
 
 def _viser() -> Any:
@@ -46,6 +46,20 @@ def progress_server(host: str, port: int, token: str | None = None) -> ProgressP
     return ProgressPage(server, server.gui.add_markdown("**think3d**: reconstructing the scene"))
 
 
+def check_access(host: str, token: str | None) -> None:
+    """Refuse to serve ``host`` beyond loopback without a token (``think3d view`` checks it
+    before loading anything, :func:`serve_viewer` again when it binds).
+
+    Raises:
+        InvalidInputError: ``host`` is not loopback and no token is given.
+    """
+    if not is_loopback(host) and not token:
+        raise InvalidInputError(
+            f"--host {host} exposes the viewer beyond this machine: set --token or "
+            "THINK3D_VIEW_TOKEN (the printed URL then carries the token)"
+        )
+
+
 def serve_viewer(host: str, port: int, token: str | None = None) -> Any:
     """A viser server on ``host``:``port`` whose websocket (all a page reads and drives)
     takes only connections from its own pages:
@@ -60,11 +74,7 @@ def serve_viewer(host: str, port: int, token: str | None = None) -> Any:
     Raises:
         InvalidInputError: ``host`` is not loopback and no token is given.
     """
-    if not is_loopback(host) and not token:
-        raise InvalidInputError(
-            f"--host {host} exposes the viewer beyond this machine: set --token or "
-            "THINK3D_VIEW_TOKEN (the printed URL then carries the token)"
-        )
+    check_access(host, token)
     viser = _viser()
     server = viser.ViserServer(host=host, port=port, verbose=False)
     refused: set[int] = set()
