@@ -96,7 +96,7 @@ def responder(body: dict[str, Any]) -> Any:
         for m in body["messages"]
         if m["role"] == "user"
     )
-    if done >= len(CALLS) or not body.get("tools") and "tool_call" not in json.dumps(body):
+    if done >= len(CALLS) or (not body.get("tools") and "tool_call" not in json.dumps(body)):
         return reply("I have seen enough. <answer>B</answer>")
     name, arguments = CALLS[done]
     if body.get("tools"):
@@ -241,7 +241,6 @@ def cli_runs(out: Path, temp: Path) -> None:
     import subprocess
 
     from safetensors.torch import save_file
-
     from tests.bench.fixtures import blink_folder, mindcube_folder
     from tests.recon.conftest import pinhole_like_network
 
@@ -284,7 +283,8 @@ def cli_runs(out: Path, temp: Path) -> None:
             predictions = temp / f"{benchmark}_predictions.jsonl"
             predictions.write_text(
                 "".join(
-                    json.dumps({"id": r["id"], "output": f"<answer>{r['answer']}</answer> C"}) + "\n"
+                    json.dumps({"id": r["id"], "output": f"<answer>{r['answer']}</answer> C"})
+                    + "\n"
                     for r in rows
                 )
             )

@@ -34,7 +34,7 @@ from tests.chat_server import ChatServer, reply  # noqa: E402
 from tests.serve.conftest import running  # noqa: E402
 
 from think3d.agent import Think3DAgent  # noqa: E402
-from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, render_tool_view, validate_arguments  # noqa: E402
+from think3d.agent.tools import RENDER_SIZE, RENDER_VIEW, render_tool_view, validate_arguments  # noqa: E402
 from think3d.images import encode_image  # noqa: E402
 from think3d.models.openai_chat import OpenAIChatModel  # noqa: E402
 from think3d.models.retry import RetryPolicy  # noqa: E402

@@ -31,6 +31,7 @@ MODULES = [
     "think3d.agent.trajectory",
     "think3d.agent",
     "think3d.agent.tool",
+    "think3d.agent.tools",
     "think3d.models",
     "think3d.bench",
     "think3d.bench.scoring",
@@ -87,7 +88,7 @@ def test_the_clis_choice_types_are_the_librarys():
     import typing
 
     from think3d.agent.loop import PolicyName
-    from think3d.agent.tool import Ablation, ViewPreset
+    from think3d.agent.tools import Ablation, ViewPreset
     from think3d.cli import _app
     from think3d.models.base import ProtocolName
     from think3d.recon.base import Dtype, Preset

@@ -26,6 +26,27 @@ MOVED: dict[str, dict[str, str]] = {
         "load_images": "think3d.images:load_images",
         "sample_video_frames": "think3d.images:sample_video_frames",
     },
+    # One module per tool (0.2.0): think3d.agent.tool's names live in think3d.agent.tools.
+    "think3d.agent.tool": {
+        "ABLATIONS": "think3d.agent.tools:ABLATIONS",
+        "Ablation": "think3d.agent.tools:Ablation",
+        "RENDER_SIZE": "think3d.agent.tools:RENDER_SIZE",
+        "RENDER_VIEW": "think3d.agent.tools:RENDER_VIEW",
+        "RenderArgs": "think3d.agent.tools:RenderArgs",
+        "ToolError": "think3d.agent.tools:ToolError",
+        "ToolSpec": "think3d.agent.tools:ToolSpec",
+        "VIEW_PRESETS": "think3d.agent.tools:VIEW_PRESETS",
+        "ViewPreset": "think3d.agent.tools:ViewPreset",
+        "camera_property": "think3d.agent.tools:camera_property",
+        "caption": "think3d.agent.tools:caption",
+        "check_camera": "think3d.agent.tools:check_camera",
+        "coerce_number": "think3d.agent.tools:coerce_number",
+        "read_arguments": "think3d.agent.tools:read_arguments",
+        "refusal": "think3d.agent.tools:refusal",
+        "render_tool_view": "think3d.agent.tools:render_tool_view",
+        "validate_arguments": "think3d.agent.tools:validate_arguments",
+        "tool_view_camera": "think3d.agent.tools:tool_view_camera",
+    },
 }
 """Public names that moved to another module: the old module still gives them."""
 

@@ -390,7 +390,7 @@ def test_unknown_tool_name_is_reported(task, scene_source, protocol):
 
 
 def test_table3_row1_renders_from_the_scene_frame(task, scene_source):
-    from think3d.agent.tool import RENDER_VIEW
+    from think3d.agent.tools import RENDER_VIEW
 
     script = [
         reply("", [{"arguments": {"mode": "global", "azimuth": 30, "elevation": 20}}]),

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from think3d.agent.tool import ToolError
+from think3d.agent.tools import ToolError
 from think3d.agent.toolset import (
     CameraPoseArgs,
     LocateArgs,

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
+from think3d.agent.tools import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
 from think3d.errors import InvalidInputError
 
 from ..strategies import JSON_VALUES, fuzz
@@ -238,7 +238,7 @@ def test_property_any_arguments_are_render_args_or_a_bounded_tool_error(argument
 @pytest.mark.parametrize("ablation", [None, "table3-row1"])
 @pytest.mark.parametrize("arguments", [(2, "global", 45.0, 30.0), (1, "ego", -60.0, 10.0)])
 def test_the_view_camera_is_the_one_the_render_uses(room, ablation, arguments):
-    from think3d.agent.tool import render_tool_view, tool_view_camera
+    from think3d.agent.tools import render_tool_view, tool_view_camera
 
     spec = RENDER_VIEW.ablated(ablation)
     args = RenderArgs(*arguments)

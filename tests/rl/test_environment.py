@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from think3d.agent.tool import validate_arguments
+from think3d.agent.tools import validate_arguments
 from think3d.rl.environment import Think3DEnv
 
 

@@ -310,7 +310,7 @@ def test_spatial_tools_give_the_agents_json_as_structured_content(folder: Path):
 
 
 def test_the_agent_tools_advertise_the_agents_schemas_and_speak_its_errors(folder: Path):
-    from think3d.agent.tool import RENDER_VIEW
+    from think3d.agent.tools import RENDER_VIEW
     from think3d.agent.toolset import TOOL_SETS, ToolSet
 
     server = build_mcp_server(SceneStore(roots=[folder]))

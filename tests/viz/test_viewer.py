@@ -17,7 +17,7 @@ from PIL import Image
 pytest.importorskip("viser")
 
 from think3d.agent import SceneSource, Task, Think3DAgent
-from think3d.agent.tool import RENDER_VIEW, RenderArgs, render_tool_view
+from think3d.agent.tools import RENDER_VIEW, RenderArgs, render_tool_view
 from think3d.viz.viewer import Think3DViewer, open_view_inputs
 
 from ..agent.conftest import make_model

@@ -13,7 +13,7 @@ import pytest
 pytest.importorskip("viser")
 
 from think3d.agent.build import AgentSettings
-from think3d.agent.tool import RENDER_VIEW, RenderArgs, tool_view_camera
+from think3d.agent.tools import RENDER_VIEW, RenderArgs, tool_view_camera
 from think3d.errors import InvalidInputError
 from think3d.models.spec import parse_model_spec, resolve_api_key
 from think3d.viz.viewer import EpisodeView, Think3DViewer, initial_camera, plain

@@ -4,7 +4,7 @@ from think3d.agent.build import AgentSettings, ask_question, build_agent, build_
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, Task, UserStep
 from think3d.agent.loop import POLICIES, Policy, Think3DAgent
 from think3d.agent.scene_source import SceneSource
-from think3d.agent.tool import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
+from think3d.agent.tools import RENDER_VIEW, RenderArgs, ToolError, caption, validate_arguments
 
 __all__ = [
     "POLICIES",

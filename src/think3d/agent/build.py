@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 from think3d.agent.episode import Episode, Step, Task
 from think3d.agent.loop import Policy, PolicyName, Think3DAgent
 from think3d.agent.scene_source import SceneSource
-from think3d.agent.tool import RENDER_VIEW, Ablation, ToolSpec, ViewPreset
+from think3d.agent.tools import RENDER_VIEW, Ablation, ToolSpec, ViewPreset
 from think3d.agent.toolset import DEFAULT_MAX_TOOL_CALLS, ToolSet
 from think3d.answers import lettered
 from think3d.errors import InvalidInputError

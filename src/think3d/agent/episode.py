@@ -14,7 +14,7 @@ import numpy as np
 from PIL import Image
 
 from think3d._io import atomic_write_bytes, atomic_write_json
-from think3d.agent.tool import RenderArgs
+from think3d.agent.tools import RenderArgs
 from think3d.answers import ParsedChoice, offered_letters
 from think3d.errors import InvalidInputError
 from think3d.images import ImageInput, encode_image, load_images

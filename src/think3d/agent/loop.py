@@ -22,14 +22,22 @@ from think3d.agent.episode import Episode, ModelStep, ObservationStep, Step, Tas
 from think3d.agent.prompts import render_prompt
 from think3d.agent.protocols import ProtocolName, build_messages, read_tool_calls, system_prompt
 from think3d.agent.scene_source import SceneSource
-from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, RenderArgs, ToolError, ToolSpec
-from think3d.agent.toolset import (
-    DEFAULT_MAX_TOOL_CALLS,
+from think3d.agent.tools import (
+    RENDER_SIZE,
+    RENDER_VIEW,
     CameraPoseArgs,
     PointBook,
+    RenderArgs,
+    ToolOutput,
+    ToolSpec,
+)
+from think3d.agent.toolset import (
+    DEFAULT_MAX_TOOL_CALLS,
+    CallOutcome,
     ToolBudget,
     ToolCallArgs,
     ToolName,
+    ToolSession,
     ToolSet,
 )
 from think3d.answers import read_answer
@@ -40,6 +48,7 @@ from think3d.limits import MAX_RENDER_SIDE, echo
 from think3d.models.base import ImagePart, Model, ModelReply, ToolCall
 from think3d.recon.base import Reconstructor
 from think3d.render import RenderOptions
+from think3d.scene import Scene
 
 __all__ = ["POLICIES", "Policy", "PolicyName", "Think3DAgent"]
 
@@ -301,23 +310,26 @@ class Think3DAgent:
         # tools stay available, and a call beyond its budget is refused. After one refused
         # round (RL's last tool iteration) the model is asked once more without tools.
         tools = self.uses_tools
-        budget = ToolBudget(self.max_renders, self.max_tool_calls)
-        points = PointBook()  # locate's named points, for the rest of the episode
+        session = ToolSession(
+            budget=ToolBudget(self.max_renders, self.max_tool_calls),
+            size=self.render_size,
+            render_options=self.render_options,
+        )
         for _ in range(self._turn_cap()):
             step = self._ask(episode, tools)
             if not step.tool_calls:
                 return  # the model answered (or stopped without an answer)
             refused = False
             for call in step.tool_calls:
-                message = budget.refusal(call.name)
-                if message is not None:
-                    episode.add(ObservationStep(call=call, text=message, error="budget exhausted"))
-                    refused = True
-                    continue
-                observation = self._execute(episode, scene, call, budget, points)
-                episode.add(observation)
-                if observation.error is None:
-                    budget.spend(call.name)
+                outcome = self.toolset.call(
+                    call.name,
+                    call.payload,
+                    session,
+                    num_cameras=len(episode.task.images),
+                    scene=lambda: self._loaded(episode, scene),
+                )
+                episode.add(self._observation(episode, outcome, call))
+                refused = refused or outcome.status == "refused"
             if refused:
                 break
         else:
@@ -325,18 +337,25 @@ class Think3DAgent:
         episode.add(UserStep(render_prompt("answer_now")))
         self._ask(episode, tools=False)
 
-    def _execute(
-        self,
-        episode: Episode,
-        scene: SceneSource,
-        call: ToolCall,
-        budget: ToolBudget,
-        points: PointBook,
+    def _loaded(self, episode: Episode, scene: SceneSource) -> Scene:
+        """The episode's scene, reconstructed on first use (its time and info recorded)."""
+        loaded = scene.get()
+        if loaded.reconstructed_now:
+            episode.reconstruction = loaded.info
+            episode.add_seconds("reconstruction", loaded.seconds)
+        return loaded.scene
+
+    def _observation(
+        self, episode: Episode, outcome: CallOutcome, call: ToolCall
     ) -> ObservationStep:
-        checked = self.toolset.validate(call.name, call.payload, len(episode.task.images))
-        if isinstance(checked, ToolError):
-            return ObservationStep(call=call, text=checked.message, error=checked.message)
-        return self._run_tool(episode, scene, checked, budget.renders + 1, call, points)
+        """A model's call as the step the model reads next."""
+        if outcome.status == "refused":
+            return ObservationStep(call=call, text=outcome.text, error="budget exhausted")
+        if outcome.failure is not None and self.toolset.tool(outcome.name).fails_on_bad_scene:
+            raise outcome.failure  # a validated view that cannot be rendered: the scene's fault
+        if outcome.output is None:
+            return ObservationStep(call=call, text=outcome.text, error=outcome.text)
+        return self._step(episode, outcome.output, outcome.seconds, outcome.render_number, call)
 
     def _run_tool(
         self,
@@ -345,51 +364,48 @@ class Think3DAgent:
         args: ToolCallArgs,
         number: int,
         call: ToolCall | None,
-        points: PointBook,
     ) -> ObservationStep:
-        """Execute a validated call (or an injected view, ``call`` = ``None``); ``number`` is
-        the render number an image would get."""
-        loaded = scene.get()
-        if loaded.reconstructed_now:
-            episode.reconstruction = loaded.info
-            episode.add_seconds("reconstruction", loaded.seconds)
+        """A call the policy makes itself, already valid (an injected view, ``call`` =
+        ``None``, or the geometry policy's pose); ``number`` is the render number an image
+        would get."""
+        loaded = self._loaded(episode, scene)
         started = time.perf_counter()
-        try:
-            output = self.toolset.execute(
-                loaded.scene,
-                args,
-                points,
-                render_number=number,
-                size=self.render_size,
-                render_options=self.render_options,
-                budget=self.max_renders if call is not None else None,
-            )
-        except InvalidInputError as exc:
-            if isinstance(args, RenderArgs):
-                raise  # a validated view that cannot be rendered is the scene's fault
-            # The geometry has no answer there (background, an unknown point): the model's.
-            message = f"Error: {exc}"
-            return ObservationStep(call=call, text=message, error=message)
-        done = time.perf_counter()
+        output = self.toolset.execute(
+            loaded, args, PointBook(), render_number=number, size=self.render_size,
+            render_options=self.render_options,
+            budget=self.max_renders if call is not None else None,
+        )  # fmt: skip
+        return self._step(episode, output, time.perf_counter() - started, number, call)
+
+    def _step(
+        self,
+        episode: Episode,
+        output: ToolOutput,
+        seconds: float,
+        number: int | None,
+        call: ToolCall | None,
+    ) -> ObservationStep:
+        """An executed call's observation, its time added to the episode's."""
         if output.image is None:
-            episode.add_seconds("geometry", done - started)
+            episode.add_seconds("geometry", seconds)
             return ObservationStep(
-                call=call, text=output.text, data=output.data, seconds={"geometry": done - started}
+                call=call, text=output.text, data=output.data, seconds={"geometry": seconds}
             )
+        started = time.perf_counter()
         # JPEG: 5x faster to encode than PNG and a third of its bytes in every later request.
         image = ImagePart(encode_image(output.image, "jpeg"))
-        encoded = time.perf_counter()
+        encoded = time.perf_counter() - started
         # Timed apart from encoding: the report's efficiency table shows both.
-        episode.add_seconds("render", done - started)
-        episode.add_seconds("encode", encoded - done)
+        episode.add_seconds("render", seconds)
+        episode.add_seconds("encode", encoded)
         return ObservationStep(
             call=call,
             text=output.text,
-            args=args if isinstance(args, RenderArgs) else None,
+            args=output.args if isinstance(output.args, RenderArgs) else None,
             image=image,
             render_number=number,
             data=output.data,
-            seconds={"render": done - started, "encode": encoded - done},
+            seconds={"render": seconds, "encode": encoded},
         )
 
     def _inject_views(self, episode: Episode, scene: SceneSource) -> None:
@@ -420,7 +436,7 @@ class Think3DAgent:
                 raise InvalidInputError(
                     f"fixed view camera {args.camera}: the task has {len(episode.task.images)}"
                 )
-            episode.add(self._run_tool(episode, scene, args, number, call=None, points=PointBook()))
+            episode.add(self._run_tool(episode, scene, args, number, call=None))
         episode.add(UserStep(render_prompt("injected_views", count=len(views))))
 
     def _geometry(self, episode: Episode, scene: SceneSource) -> None:
@@ -438,9 +454,7 @@ class Think3DAgent:
             return
         arguments = {"camera": 2, "relative_to": 1}
         call = ToolCall(id="geometry_0", name="camera_pose", arguments=json.dumps(arguments))
-        observation = self._run_tool(
-            episode, scene, CameraPoseArgs(**arguments), 1, call, PointBook()
-        )
+        observation = self._run_tool(episode, scene, CameraPoseArgs(**arguments), 1, call)
         episode.add(observation)
         assert observation.data is not None  # camera_pose of two cameras always answers
         right, yaw = observation.data["position"]["right"], observation.data["yaw"]

@@ -20,7 +20,7 @@ from think3d._checks import is_number
 from think3d._io import inside
 from think3d._json import read_json
 from think3d.agent.episode import TRAJECTORY_FORMAT
-from think3d.agent.tool import RenderArgs
+from think3d.agent.tools import RenderArgs
 from think3d.answers import PARSE_METHODS, ParsedChoice, ParseMethod
 from think3d.errors import InvalidInputError
 from think3d.models.base import Usage

@@ -17,7 +17,7 @@ from typing import Any
 
 from think3d._checks import is_number
 from think3d._json import parse_json
-from think3d.agent.tool import RenderArgs
+from think3d.agent.tools import RenderArgs
 from think3d.errors import InvalidInputError
 from think3d.limits import MAX_RECORD_NUMBER
 from think3d.models.base import Usage

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from think3d.agent.build import build_tool
-from think3d.agent.tool import RENDER_SIZE, ToolSpec, ViewPreset
+from think3d.agent.tools import RENDER_SIZE, ToolSpec, ViewPreset
 from think3d.agent.toolset import DEFAULT_MAX_TOOL_CALLS, ToolSet
 from think3d.errors import InvalidInputError
 from think3d.limits import MAX_RENDER_SIDE, MAX_TURN_TOKENS, echo

@@ -1,32 +1,31 @@
 """The Think3D-RL environment for TRL's ``environment_factory``: one instance per rollout.
 
 Its public methods are the agent's tools (TRL turns public methods into tools): ``render_view``
-and, with a spatial tool set, ``camera_pose``, ``locate``, ``measure`` and ``top_down_map``.
-Validation, error messages, captions, budgets and execution are the evaluation's own
-(:class:`~think3d.agent.toolset.ToolSet`, :class:`~think3d.agent.toolset.ToolBudget`), never
-copied. Heavy state (loaded scenes) is shared through a per-process cache; episode state (the
-budgets, the named points, the log) is set by ``reset(**row)``.
+and, with a spatial tool set, ``camera_pose``, ``locate``, ``measure`` and ``top_down_map``,
+each generated from the tool's typed signature
+(:meth:`~think3d.agent.tools.base.Tool.signature`). Every call takes the evaluation's one path
+(:meth:`~think3d.agent.toolset.ToolSet.call`: budgets, validation, error texts, captions and
+execution), never a copy. Heavy state (loaded scenes) is shared through a per-process
+cache; episode state (the budgets, the named points, the log) is set by ``reset(**row)``.
 """
 
 from __future__ import annotations
 
 import functools
-import types
+import inspect
 from collections.abc import Callable
 from typing import Any
 
 from PIL import Image
 
-from think3d.agent.tool import RENDER_SIZE, RenderArgs, ToolError
+from think3d.agent.tools import RENDER_SIZE, PointBook, RenderArgs, Tool
 from think3d.agent.toolset import (
     DEFAULT_MAX_TOOL_CALLS,
     THINK3D_TOOLS,
-    PointBook,
     ToolBudget,
-    ToolOutput,
+    ToolSession,
     ToolSet,
 )
-from think3d.errors import InvalidInputError
 from think3d.images import decode_image, encode_image
 from think3d.limits import bounded
 from think3d.scene import Scene, load_scene
@@ -68,11 +67,20 @@ class ToolEnvironment:
         max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS,
     ) -> None:
         self._tools = tools
-        self._render_size = render_size
         self._scene_path: str | None = None
-        self._budget = ToolBudget(max_renders, max_tool_calls)
-        self._points = PointBook()
+        self._session = ToolSession(
+            budget=ToolBudget(max_renders, max_tool_calls), size=render_size
+        )
         self.log: list[dict[str, Any]] = []
+
+    @property
+    def _budget(self) -> ToolBudget:
+        assert self._session.budget is not None  # every rollout has one
+        return self._session.budget
+
+    @property
+    def _points(self) -> PointBook:
+        return self._session.points
 
     @property
     def renders(self) -> int:
@@ -81,8 +89,8 @@ class ToolEnvironment:
     def reset(self, **row: Any) -> str | None:
         """Start an episode on the row's scene (``row["scene"]``: a scene ``.npz`` path)."""
         self._scene_path = str(row["scene"])
-        self._budget = ToolBudget(self._budget.max_renders, self._budget.max_tool_calls)
-        self._points = PointBook()
+        budget = ToolBudget(self._budget.max_renders, self._budget.max_tool_calls)
+        self._session = ToolSession(budget=budget, size=self._session.size)
         self.log = []
         return None
 
@@ -94,11 +102,14 @@ class ToolEnvironment:
             "arguments": {key: _bounded(value) for key, value in given.items()},
         }
         self.log.append(entry)
-        output = self._run(name, given)
-        if isinstance(output, str):  # refused, invalid, or the geometry has no answer
-            entry.update(valid=False, error=output)
-            return output
-        self._budget.spend(name)
+        scene = self._loaded()  # one lookup in the process's cache after the first call
+        outcome = self._tools.call(
+            name, given, self._session, num_cameras=scene.num_cameras, scene=scene
+        )
+        output = outcome.output
+        if output is None:  # refused, invalid, or the geometry has no answer
+            entry.update(valid=False, error=outcome.text)
+            return outcome.text
         entry["valid"] = True
         if output.data is not None:
             entry["result"] = output.data
@@ -115,27 +126,6 @@ class ToolEnvironment:
             {"type": "text", "text": output.text},
         ]
 
-    def _run(self, name: str, given: dict[str, Any]) -> ToolOutput | str:
-        """The call's output, or the observation that refuses or corrects it."""
-        refused = self._budget.refusal(name)
-        if refused is not None:
-            return refused
-        scene = self._loaded()
-        checked = self._tools.validate(name, given, scene.num_cameras)
-        if isinstance(checked, ToolError):
-            return checked.message
-        try:
-            return self._tools.execute(
-                scene,
-                checked,
-                self._points,
-                render_number=self._budget.renders + 1,
-                size=self._render_size,
-                budget=self._budget.max_renders,
-            )
-        except InvalidInputError as exc:
-            return f"Error: {exc}"
-
     def _loaded(self) -> Scene:
         if self._scene_path is None:
             raise RuntimeError("Think3DEnv.reset(scene=...) must be called before a tool call")
@@ -148,47 +138,47 @@ def _bounded(value: Any) -> Any:
     return bounded(value)
 
 
-# The tools as methods: TRL calls them by name with the model's arguments. Their signatures
-# are what TRL would build a schema from; use_tool_schemas gives it the evaluation's instead.
-def _render_view(
-    self: ToolEnvironment, camera: int, mode: str, azimuth: float, elevation: float
-) -> Observation:
-    given = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
-    return self._call("render_view", given)
+def _present(given: dict[str, Any]) -> dict[str, Any]:
+    return {key: value for key, value in given.items() if value is not None}
 
 
-def _camera_pose(self: ToolEnvironment, camera: int, relative_to: int = 1) -> Observation:
-    return self._call("camera_pose", {"camera": camera, "relative_to": relative_to})
+def tool_method(tool: Tool, qualname: str) -> Callable[..., Observation]:
+    """``tool`` as an environment method with its typed signature (what TRL reads: its
+    ``__signature__`` and annotations), whose keywords are the call's arguments; one left at
+    ``None`` is left out of the call, as the model left it out."""
+    parameters = tool.signature()
+    signature = inspect.Signature(
+        [
+            inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD),
+            *(
+                inspect.Parameter(
+                    p.name,
+                    inspect.Parameter.POSITIONAL_OR_KEYWORD,
+                    default=inspect.Parameter.empty if p.required else p.default,
+                    annotation=p.annotation,
+                )
+                for p in parameters
+            ),
+        ],
+        return_annotation=Observation,
+    )
 
+    def method(self: ToolEnvironment, *args: Any, **kwargs: Any) -> Observation:
+        try:
+            bound = signature.bind(self, *args, **kwargs)
+        except TypeError as exc:  # a keyword the tool has not, a required one left out
+            raise TypeError(f"{qualname}() {exc}") from None
+        bound.apply_defaults()
+        given = {key: value for key, value in bound.arguments.items() if key != "self"}
+        return self._call(tool.name, _present(given))
 
-def _locate(
-    self: ToolEnvironment,
-    camera: int,
-    x: float | None = None,
-    y: float | None = None,
-    box: list[float] | None = None,
-    label: str | None = None,
-) -> Observation:
-    given = {"camera": camera, "x": x, "y": y, "box": box, "label": label}
-    return self._call("locate", {key: value for key, value in given.items() if value is not None})
-
-
-def _measure(self: ToolEnvironment, a: str, b: str, facing: str | None = None) -> Observation:
-    given = {"a": a, "b": b, "facing": facing}
-    return self._call("measure", {key: value for key, value in given.items() if value is not None})
-
-
-def _top_down_map(self: ToolEnvironment) -> Observation:
-    return self._call("top_down_map", {})
-
-
-_METHODS: dict[str, Callable[..., Observation]] = {
-    "render_view": _render_view,
-    "camera_pose": _camera_pose,
-    "locate": _locate,
-    "measure": _measure,
-    "top_down_map": _top_down_map,
-}
+    method.__signature__ = signature  # type: ignore[attr-defined]
+    method.__annotations__ = {
+        **{p.name: p.annotation for p in parameters},
+        "return": Observation,
+    }
+    method.__name__, method.__qualname__ = tool.name, qualname
+    return method
 
 
 def environment_class(
@@ -206,16 +196,10 @@ def environment_class(
         ToolEnvironment.__init__(self, max_renders, render_size, tools, max_tool_calls)
 
     namespace: dict[str, Any] = {"__init__": __init__, "__doc__": ToolEnvironment.__doc__}
-    for name in tools.names:
-        method = _METHODS[name]
-        # A fresh function per class, so that its docstring is this set's own.
-        copy = types.FunctionType(
-            method.__code__, method.__globals__, name, method.__defaults__, method.__closure__
-        )
-        copy.__kwdefaults__, copy.__annotations__ = method.__kwdefaults__, method.__annotations__
-        copy.__doc__ = tools.docstring(name)
-        copy.__qualname__ = f"Think3DEnv.{name}"
-        namespace[name] = copy
+    for tool in tools.tools:
+        method = tool_method(tool, f"Think3DEnv.{tool.name}")
+        method.__doc__ = tools.docstring(tool.name)
+        namespace[tool.name] = method
     cls = type("Think3DEnv", (ToolEnvironment,), namespace)
     cls.__qualname__ = "Think3DEnv"
     return cls

@@ -1,12 +1,13 @@
 """``think3d mcp``: the 3D toolkit as Model Context Protocol tools (official ``mcp`` 2.x SDK).
 
 Tools: ``reconstruct`` (images or a video → a scene id, through the reconstruction cache),
-``open_scene`` (a scene ``.npz`` → a scene id), ``render_view`` (the Think3D tool: same
-validation, error texts, captions and renderer as the agent), the spatial tools
-``camera_pose``, ``locate``, ``measure`` and ``top_down_map`` (the agent's own, from
-:class:`~think3d.agent.toolset.ToolSet`; their JSON object is the structured content, and
-``locate``'s named points live per scene id for the server's life), ``scene_info`` and
-``list_scenes``. Paths a client sends must lie inside the roots named on the command line.
+``open_scene`` (a scene ``.npz`` → a scene id), every agent tool (``render_view``, the Think3D
+tool, and the spatial tools ``camera_pose``, ``locate``, ``measure`` and ``top_down_map``: each
+an MCP tool generated from the agent tool's typed signature, taking the agent's one call path,
+:meth:`~think3d.agent.toolset.ToolSet.call`, so validation, error texts, captions and renderer
+are the agent's; a spatial tool's JSON object is the structured content, and ``locate``'s
+named points live per scene id for the server's life), ``scene_info`` and ``list_scenes``.
+Paths a client sends must lie inside the roots named on the command line.
 A scene id is the content address of the scene (the cache key of a reconstruction, the SHA-256
 of an opened file), so the same inputs always give the same id.
 
@@ -22,6 +23,7 @@ scene's cameras :data:`~think3d.limits.MAX_SCENE_CAMERAS`.
 import base64
 import hashlib
 import hmac
+import inspect
 import os
 import threading
 from collections.abc import Sequence
@@ -33,8 +35,8 @@ import anyio
 from mcp_types import CallToolResult, ImageContent, TextContent
 
 from think3d._io import inside
-from think3d.agent.tool import RENDER_SIZE, RENDER_VIEW, RenderArgs, ToolError
-from think3d.agent.toolset import IMAGE_TOOLS, TOOL_SETS, PointBook, ToolName, ToolSet
+from think3d.agent.tools import RENDER_SIZE, RENDER_VIEW, PointBook, RenderArgs, Tool
+from think3d.agent.toolset import TOOL_SETS, ToolName, ToolSession, ToolSet
 from think3d.errors import (
     InvalidInputError,
     MissingDependencyError,
@@ -91,11 +93,11 @@ class SceneStore:
     backends: BackendPool = field(default_factory=BackendPool)
     cache: SceneCache = field(default_factory=SceneCache)
     scenes: dict[str, Scene] = field(default_factory=dict)
-    renders: dict[str, int] = field(default_factory=dict)
-    points: dict[str, PointBook] = field(default_factory=dict)
+    # The agent tools' state per scene id (named points, images drawn), for the server's life.
+    sessions: dict[str, ToolSession] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
-    # Held while a spatial tool runs (named points are numbered in call order); apart from
-    # _lock, which the event loop takes, so that a running tool never stalls the loop.
+    # Held while an agent tool runs (named points and images are numbered in call order);
+    # apart from _lock, which the event loop takes, so that a running tool never stalls it.
     tool_lock: threading.Lock = field(default_factory=threading.Lock)
     _limiter: Any = None
 
@@ -172,15 +174,15 @@ class SceneStore:
         """The scene ids the reconstruction cache holds (newest first)."""
         return [f.stem for f in self.cache.entries()]
 
+    def session(self, scene_id: str, render_size: int = RENDER_SIZE) -> ToolSession:
+        """The agent tools' state of a scene: its named points (P1, P2, ...) and the images
+        drawn of it (captions count them across calls), for the server's life; no budget."""
+        with self._lock:
+            return self.sessions.setdefault(scene_id, ToolSession(size=render_size))
+
     def point_book(self, scene_id: str) -> PointBook:
         """The named points of a scene (P1, P2, ...), for the server's life."""
-        with self._lock:
-            return self.points.setdefault(scene_id, PointBook())
-
-    def next_render(self, scene_id: str) -> int:
-        with self._lock:
-            self.renders[scene_id] = self.renders.get(scene_id, 0) + 1
-            return self.renders[scene_id]
+        return self.session(scene_id).points
 
 
 def summary(scene_id: str, scene: Scene) -> dict[str, Any]:
@@ -321,34 +323,30 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         return summary(store.add(scene_id, scene), scene)
 
     async def agent_tool(scene_id: Any, name: ToolName, arguments: dict[str, Any]) -> Any:
-        """One call of an agent tool: the agent's validation and execution. The caption or
+        """One call of an agent tool, on the agent's one path (ToolSet.call). The caption or
         sentence as text (after the image of render_view and top_down_map), a spatial tool's
         JSON object as the structured content."""
         if not isinstance(scene_id, str):
             raise MCPToolError("Error: scene_id must be the text reconstruct or open_scene gave")
         scene = await run_tool(lambda: store.get(scene_id))
         given = {key: value for key, value in arguments.items() if value is not None}
-        checked = SPATIAL_TOOLS.validate(name, given, scene.num_cameras)
-        if isinstance(checked, ToolError):
-            raise MCPToolError(checked.message)
-        points = store.point_book(scene_id)
-        # Captions count a scene's images across calls.
-        number = store.next_render(scene_id) if name in IMAGE_TOOLS else 0
+        session = store.session(scene_id, render_size)
 
-        def work() -> tuple[str, dict[str, Any] | None, bytes | None]:
-            with store.tool_lock:  # named points are numbered in call order
-                output = SPATIAL_TOOLS.execute(
-                    scene, checked, points, render_number=number, size=render_size
+        def work() -> tuple[Any, bytes | None]:
+            with store.tool_lock:  # named points and images are numbered in call order
+                outcome = SPATIAL_TOOLS.call(
+                    name, given, session, num_cameras=scene.num_cameras, scene=scene
                 )
+            output = outcome.output
             # PNG, not JPEG as for the agent: an MCP client may show or keep the image, and
             # the render's exact pixels (think3d render gives the same) are worth the bytes.
-            image = None if output.image is None else encode_image(output.image, "png")
-            return output.text, output.data, image
+            image = None if output is None or output.image is None else output.image
+            return outcome, None if image is None else encode_image(image, "png")
 
-        try:
-            text, data, image = await store.run(work)
-        except InvalidInputError as exc:
-            raise MCPToolError(f"Error: {exc}") from None
+        outcome, image = await store.run(work)
+        if outcome.output is None:
+            raise MCPToolError(outcome.text)
+        text, checked = outcome.text, outcome.output.args
         if isinstance(checked, RenderArgs):
             pose = (
                 f"camera={checked.camera} mode={checked.mode} azimuth={checked.azimuth:g} "
@@ -359,49 +357,12 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         if image is not None:
             encoded = base64.b64encode(image).decode()
             content.insert(0, ImageContent(type="image", data=encoded, mime_type="image/png"))
-        return CallToolResult(content=content, structured_content=data)
+        return CallToolResult(content=content, structured_content=outcome.output.data)
 
-    # The arguments are typed Any: the agent's validator checks them and says what is wrong
-    # in its own words; the advertised schema is the agent's (_Think3DServer.list_tools).
-    @server.tool(description=SPATIAL_TOOLS.description("render_view") + _SCENE_ID)
-    async def render_view(
-        scene_id: Any = None,
-        camera: Any = None,
-        mode: Any = None,
-        azimuth: Any = None,
-        elevation: Any = None,
-    ) -> CallToolResult:
-        arguments = {"camera": camera, "mode": mode, "azimuth": azimuth, "elevation": elevation}
-        return await agent_tool(scene_id, "render_view", arguments)
-
-    @server.tool(description=SPATIAL_TOOLS.description("camera_pose") + _SCENE_ID)
-    async def camera_pose(
-        scene_id: Any = None, camera: Any = None, relative_to: Any = None
-    ) -> CallToolResult:
-        arguments = {"camera": camera, "relative_to": relative_to}
-        return await agent_tool(scene_id, "camera_pose", arguments)
-
-    @server.tool(description=SPATIAL_TOOLS.description("locate") + _SCENE_ID)
-    async def locate(
-        scene_id: Any = None,
-        camera: Any = None,
-        x: Any = None,
-        y: Any = None,
-        box: Any = None,
-        label: Any = None,
-    ) -> CallToolResult:
-        arguments = {"camera": camera, "x": x, "y": y, "box": box, "label": label}
-        return await agent_tool(scene_id, "locate", arguments)
-
-    @server.tool(description=SPATIAL_TOOLS.description("measure") + _SCENE_ID)
-    async def measure(
-        scene_id: Any = None, a: Any = None, b: Any = None, facing: Any = None
-    ) -> CallToolResult:
-        return await agent_tool(scene_id, "measure", {"a": a, "b": b, "facing": facing})
-
-    @server.tool(description=SPATIAL_TOOLS.description("top_down_map") + _SCENE_ID)
-    async def top_down_map(scene_id: Any = None) -> CallToolResult:
-        return await agent_tool(scene_id, "top_down_map", {})
+    for tool in SPATIAL_TOOLS.tools:
+        server.tool(name=tool.name, description=tool.description + _SCENE_ID)(
+            mcp_function(tool, agent_tool)
+        )
 
     @server.tool()
     async def scene_info(scene_id: str) -> dict[str, Any]:
@@ -426,6 +387,32 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         return await store.run(work)
 
     return server
+
+
+def mcp_function(tool: Tool, call: Any) -> Any:
+    """An agent tool as an MCP tool function: ``scene_id`` and then the tool's parameters,
+    each typed ``Any`` with the default ``None`` (the agent's validator checks them and says
+    what is wrong in its own words; the advertised schema is the agent's,
+    :meth:`_Think3DServer.list_tools`); ``call(scene_id, name, arguments)`` runs it."""
+    names = ["scene_id", *(p.name for p in tool.signature())]
+    signature = inspect.Signature(
+        [
+            inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Any)
+            for n in names
+        ],
+        return_annotation=CallToolResult,
+    )
+
+    async def function(**given: Any) -> CallToolResult:
+        arguments = {key: value for key, value in given.items() if key != "scene_id"}
+        result: CallToolResult = await call(given.get("scene_id"), tool.name, arguments)
+        return result
+
+    # The SDK builds its argument model from the signature (inspect.signature reads this).
+    function.__signature__ = signature  # type: ignore[attr-defined]
+    function.__name__ = function.__qualname__ = tool.name
+    function.__annotations__ = {n: Any for n in names} | {"return": CallToolResult}
+    return function
 
 
 def default_roots(roots: Sequence[str | os.PathLike[str]] | None) -> list[Path]:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from think3d.agent.tool import RenderArgs
+from think3d.agent.tools import RenderArgs
 from think3d.agent.trajectory import Trajectory, load_trajectory
 from think3d.errors import InvalidInputError
 from think3d.images import decode_image, load_image

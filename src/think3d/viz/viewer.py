@@ -29,7 +29,7 @@ import numpy as np
 
 from think3d._checks import is_loopback, is_number
 from think3d._redact import redact_text
-from think3d.agent.tool import (
+from think3d.agent.tools import (
     RENDER_SIZE,
     RENDER_VIEW,
     RenderArgs,
