@@ -35,6 +35,7 @@ MODULES = [
     "think3d.models",
     "think3d.bench",
     "think3d.bench.scoring",
+    "think3d.bench.benchmarks",
     "think3d.rl",
     "think3d.rl.rewards",
 ]
@@ -158,3 +159,10 @@ def test_the_renamed_names_and_keywords_of_the_last_release_still_work():
                            view_options=render.ViewOptions())  # fmt: skip
     with pytest.warns(DeprecationWarning, match="read_answer"):
         assert scoring.extract_answer("<answer>B</answer>", "blink", "AB") == ("B", "tag")
+
+
+def test_the_clis_benchmark_names_are_the_registrys():
+    from think3d.bench.benchmarks import BENCHMARK_RECORDS
+    from think3d.cli import _app
+
+    assert tuple(BENCHMARK_RECORDS) == _app.BENCHMARK_NAMES

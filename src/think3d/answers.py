@@ -31,18 +31,20 @@ from __future__ import annotations
 
 import re
 import unicodedata
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal, get_args
 
 from think3d._tags import tag_bodies
 from think3d.errors import InvalidInputError
-from think3d.extractors import OFFICIAL_EXTRACTORS, blink_relaxed
+from think3d.extractors import blink_extract, blink_relaxed, mindcube_extract, vsi_extract
 from think3d.limits import echo
 
 __all__ = [
     "DEFAULT_LETTERS",
+    "OFFICIAL_READERS",
     "PARSE_METHODS",
+    "OfficialReader",
     "ParseMethod",
     "ParsedChoice",
     "answer_blocks",
@@ -53,6 +55,7 @@ __all__ = [
     "parse_choice",
     "parse_inline_options",
     "read_answer",
+    "register_reader",
 ]
 
 DEFAULT_LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E", "F")
@@ -77,6 +80,38 @@ ParseMethod = Literal[
 """How an answer was read: :func:`parse_choice`'s rules, and :func:`read_answer`'s
 ``official`` (the benchmark's extractor) and ``lenient_<rule>`` (our fallback after it)."""
 PARSE_METHODS: tuple[ParseMethod, ...] = get_args(ParseMethod)
+
+
+Extractor = Callable[[str, Sequence[str]], str | None]
+
+
+@dataclass(frozen=True)
+class OfficialReader:
+    """How a benchmark's own code reads a reply: its ``extract`` ``(reply, letters) → letter
+    or None`` (:mod:`think3d.extractors`), and, where the official code hands the replies it
+    cannot read to an LLM, a ``relaxed`` reader in its place (method :attr:`relaxed_method`),
+    on by default when ``lenient_by_default``."""
+
+    extract: Extractor
+    relaxed: Extractor | None = None
+    relaxed_method: ParseMethod = "lenient_blink"
+    lenient_by_default: bool = False
+
+
+OFFICIAL_READERS: dict[str, OfficialReader] = {
+    "mindcube": OfficialReader(mindcube_extract),
+    "blink": OfficialReader(blink_extract, blink_relaxed, "lenient_blink", True),
+    "vsibench": OfficialReader(vsi_extract),
+}
+"""Every benchmark's reader by name: the built-in ones, and those :func:`register_reader` adds
+(the benchmark registry, :mod:`think3d.bench.benchmarks`, registers each record's)."""
+
+
+def register_reader(benchmark: str, reader: OfficialReader) -> None:
+    """Let :func:`read_answer` read ``benchmark``'s answers with ``reader`` (its official
+    code's rule), wherever the benchmark is named: the agent's episode and the scorer alike."""
+    OFFICIAL_READERS[benchmark] = reader
+
 
 # Keywords in any case, the letter in capitals only: "another option is a rotation" must not
 # read as option A.
@@ -269,7 +304,7 @@ def _by_option_text(text: str, texts: Mapping[str, str], whole: bool = False) ->
 def read_answer(
     text: str | None,
     options: Mapping[str, str] | Sequence[str] = (),
-    benchmark: str | None = None,
+    benchmark: str | OfficialReader | None = None,
     *,
     tag_first: bool = True,
     lenient: bool | None = None,
@@ -279,9 +314,9 @@ def read_answer(
     Args:
         text: the model's reply.
         options: letter → text, or the letters (none: :data:`DEFAULT_LETTERS`).
-        benchmark: ``mindcube``, ``blink`` or ``vsibench``: after a strict tag, read the way
-            that benchmark's code reads (see :mod:`think3d.extractors`); ``None``:
-            :func:`parse_choice` alone.
+        benchmark: ``mindcube``, ``blink`` or ``vsibench`` (or any benchmark's
+            :class:`OfficialReader`): after a strict tag, read the way that benchmark's code
+            reads (see :mod:`think3d.extractors`); ``None``: :func:`parse_choice` alone.
         tag_first: read a strict ``<answer>`` tag before the official extractor (``False``:
             the official extractor alone, exactly as the benchmark's code scores).
         lenient: after the official extractor, try our fallbacks (``lenient_*``); default on
@@ -297,21 +332,24 @@ def read_answer(
     parsed = parse_choice(text, options or letters)
     if benchmark is None:
         return parsed
-    if benchmark not in OFFICIAL_EXTRACTORS:
-        raise InvalidInputError(
-            f"benchmark: {echo(benchmark)}; use one of {', '.join(OFFICIAL_EXTRACTORS)}"
-        )
+    reader = benchmark if isinstance(benchmark, OfficialReader) else None
+    if reader is None:
+        if benchmark not in OFFICIAL_READERS:
+            raise InvalidInputError(
+                f"benchmark: {echo(benchmark)}; use one of {', '.join(OFFICIAL_READERS)}"
+            )
+        reader = OFFICIAL_READERS[benchmark]
     if tag_first and parsed.method in ("tag", "tag_multiple") and parsed.choice is not None:
         return parsed
-    official = OFFICIAL_EXTRACTORS[benchmark](text or "", letters)
+    official = reader.extract(text or "", letters)
     if official is not None:
         return ParsedChoice(official, "official")
-    use_lenient = benchmark == "blink" if lenient is None else lenient
-    if use_lenient and benchmark == "blink":
-        # Replies the official code hands to GPT-3.5 (" A", "(A).") but that say one letter.
-        relaxed = blink_relaxed(text or "", letters)
+    use_lenient = reader.lenient_by_default if lenient is None else lenient
+    if use_lenient and reader.relaxed is not None:
+        # Replies the official code hands to an LLM (BLINK: " A", "(A).") that say one letter.
+        relaxed = reader.relaxed(text or "", letters)
         if relaxed is not None:
-            return ParsedChoice(relaxed, "lenient_blink")
+            return ParsedChoice(relaxed, reader.relaxed_method)
     if use_lenient and parsed.choice is not None and parsed.method in _LENIENT:
         return ParsedChoice(parsed.choice, _LENIENT[parsed.method])
     return ParsedChoice(None, "none")

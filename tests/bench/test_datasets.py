@@ -185,10 +185,10 @@ def test_vsibench_reads_the_canonical_table_beside_per_task_tables(tmp_path: Pat
 
 
 def test_hub_patterns_fetch_the_vsi_videos():
-    from think3d.bench.datasets import _HUB_PATTERNS
+    from think3d.bench.benchmarks import BENCHMARK_RECORDS
 
     for archive in ("arkitscenes.zip", "scannet.zip", "scannetpp.zip"):
-        assert archive in _HUB_PATTERNS["vsibench"]
+        assert archive in BENCHMARK_RECORDS["vsibench"].hub_files
 
 
 def test_prompts_list_the_options_once(tmp_path: Path, shared_copy):

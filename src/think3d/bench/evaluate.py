@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from think3d.agent.build import AgentSettings, build_agent
-from think3d.bench.datasets import BENCHMARKS, load_benchmark, mindcube_setting
+from think3d.bench.benchmarks import benchmark_record
+from think3d.bench.datasets import load_benchmark
 from think3d.bench.harness_files import PredictionSource, read_predictions
 from think3d.bench.paper import PAPER_MODELS
 from think3d.bench.report import ReportTable, build_table
@@ -54,10 +55,7 @@ class EvalSettings:
     paper_row: str | None = None
 
     def __post_init__(self) -> None:
-        if self.benchmark not in BENCHMARKS:
-            raise InvalidInputError(
-                f"benchmark: {self.benchmark!r}; use one of {', '.join(BENCHMARKS)}"
-            )
+        benchmark_record(self.benchmark)  # an unknown name fails here, before any model
         for name in ("runs", "concurrency"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(f"{name}: must be ≥ 1, got {getattr(self, name)}")
@@ -186,8 +184,7 @@ def rescore(
         official_only: the benchmark's official extractor alone (no ``<answer>`` tag first).
         lenient: also our fallbacks after it (default: BLINK only).
     """
-    if benchmark not in BENCHMARKS:
-        raise InvalidInputError(f"benchmark: {benchmark!r}; use one of {', '.join(BENCHMARKS)}")
+    benchmark_record(benchmark)  # an unknown name fails before the file is read
     path = Path(predictions)
     lines = read_predictions(path, source)
     # The data set is read only when a line lacks its answer: rescoring a self-contained file
@@ -214,13 +211,9 @@ def rescore(
     return Rescored(scored_lines, rows, table)
 
 
-_ONE_CATEGORY = {"blink": "Multi-view"}
-"""The category of every line of a benchmark that has only one (its report column)."""
-
-
 def _known_samples(benchmark: str, data_dir: str | os.PathLike[str] | None) -> dict[str, Sample]:
     """Every sample of the benchmark's evaluation split, by id (answers for lines without)."""
-    subset = {"vsibench": "all", "mindcube": "tiny", "blink": "val"}[benchmark]
+    subset = benchmark_record(benchmark).scoring_subset
     return {s.id: s for s in load_benchmark(benchmark, subset, data_dir)}
 
 
@@ -237,11 +230,12 @@ def _rescored_row(
     if answer is None:
         raise InvalidInputError("no answer in the file or the data set")
     output = line.get("output")
-    default_category = sample.category if sample else _ONE_CATEGORY.get(benchmark, "all")
-    if benchmark == "mindcube" and sample is None and isinstance(sample_id, str):
-        default_category = mindcube_setting(sample_id) or default_category  # the id's prefix
+    record = benchmark_record(benchmark)
+    default_category = sample.category if sample else record.one_category or "all"
+    if record.category_of_id is not None and sample is None and isinstance(sample_id, str):
+        default_category = record.category_of_id(sample_id) or default_category  # MindCube's
     # A benchmark with one report column has one category, whatever a harness calls it.
-    category = _ONE_CATEGORY.get(benchmark) or line.get("category") or default_category
+    category = record.one_category or line.get("category") or default_category
     for name, value in (("answer", answer), ("output", output), ("category", category)):
         if value is not None and not isinstance(value, str | int | float):
             raise InvalidInputError(f"{name} must be text, got {type(value).__name__}")

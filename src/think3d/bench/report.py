@@ -22,7 +22,8 @@ import numpy as np
 from think3d._io import atomic_write_bytes, atomic_write_text, safe_name
 from think3d._json import read_json
 from think3d.answers import offered_letters
-from think3d.bench.paper import MINDCUBE_COMPOSITION_NOTE, compare
+from think3d.bench.benchmarks import BENCHMARK_RECORDS, benchmark_record
+from think3d.bench.paper import compare
 from think3d.bench.results import ResultRow, read_results
 from think3d.bench.scoring import accuracy as percent
 from think3d.bench.scoring import mean_std
@@ -41,13 +42,9 @@ __all__ = [
     "write_report",
 ]
 
-COLUMNS = {
-    "mindcube": ["Among", "Rotation", "Around", "Overall"],
-    "vsibench": ["Route Plan", "Rel. Dir.", "Rel. Dist.", "App. Order", "Avg"],
-    "blink": ["Multi-view"],
-}
-_MINDCUBE = {"among": "Among", "rotation": "Rotation", "around": "Around"}
-_REL_DIR = ("Rel. Dir. (easy)", "Rel. Dir. (medium)", "Rel. Dir. (hard)")
+_TABLES = sorted(BENCHMARK_RECORDS.values(), key=lambda record: record.table_order)
+COLUMNS = {record.name: list(record.columns) for record in _TABLES}
+"""Each benchmark's report columns (from its record), in the report's order."""
 
 
 @dataclass(frozen=True)
@@ -127,39 +124,25 @@ def _per_run_accuracy(
     its levels and Avg as the mean of the four tasks)."""
     # Accuracy per run first, then mean ± std over runs (the paper's "mean of three runs"); a
     # pooled mean over all runs would hide the spread between runs.
+    record = benchmark_record(benchmark)
     by_run: dict[int, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for run, category, score in scores:
-        by_run[run][_MINDCUBE.get(category, category)].append(score)
+        by_run[run][record.column(category)].append(score)
     result: dict[int, dict[str, float]] = {}
     for run, categories in by_run.items():
         accuracy = {c: percent(v) for c, v in categories.items()}
-        if benchmark == "mindcube":
-            # Pooled over questions, not the mean of the three settings: among has 600 of the
-            # 1,050 questions, and the paper's Overall weights it so.
-            every = [x for v in categories.values() for x in v]
-            accuracy["Overall"] = percent(every)
-        if benchmark == "vsibench":
-            # VSI-Bench's own aggregation: its three direction levels are one task, and the
-            # average weighs tasks equally whatever their sizes.
-            levels = [accuracy[c] for c in _REL_DIR if c in accuracy]
-            if levels:
-                accuracy["Rel. Dir."] = statistics.fmean(levels)
-            tasks = [accuracy[c] for c in COLUMNS["vsibench"][:4] if c in accuracy]
-            if tasks:
-                accuracy["Avg"] = statistics.fmean(tasks)
+        record.aggregate(accuracy, categories)
         result[run] = accuracy
     return result
 
 
 def _counts(rows: Sequence[ResultRow], benchmark: str) -> dict[str, int]:
+    record = benchmark_record(benchmark)
     first_run = min(r.run for r in rows)
-    counter = Counter(_MINDCUBE.get(r.category, r.category) for r in rows if r.run == first_run)
+    counter = Counter(record.column(r.category) for r in rows if r.run == first_run)
     counts = dict(counter)
-    if benchmark == "mindcube":
-        counts["Overall"] = sum(counter.values())
-    if benchmark == "vsibench":
-        counts["Rel. Dir."] = sum(counter.get(c, 0) for c in _REL_DIR)
-        counts["Avg"] = sum(counts.get(c, 0) for c in COLUMNS["vsibench"][:4])
+    for column, parts in record.derived_counts.items():
+        counts[column] = sum(counts.get(c, 0) for c in parts) if parts else sum(counter.values())
     return counts
 
 
@@ -167,12 +150,13 @@ def _chance(rows: Sequence[ResultRow], benchmark: str) -> dict[str, float]:
     """Guessing uniformly among each question's options, aggregated like the accuracy (so VSI's
     Rel. Dir. is the mean of its levels and Avg the mean of the four tasks); for BLINK, always
     answering (B) on the scored items."""
+    record = benchmark_record(benchmark)
     first_run = min(r.run for r in rows)
-    if benchmark == "blink":
+    if record.always_b_chance:
         # BLINK's usual baseline, always answering (B), on the items scored here: 55.64 % on the
         # whole val split (BLINK_CHANCE_ALWAYS_B), something else on any other set of items.
         answers = [r.answer for r in rows if r.run == first_run and r.answer]
-        return {"Multi-view": 100 * answers.count("B") / len(answers)} if answers else {}
+        return {record.columns[0]: 100 * answers.count("B") / len(answers)} if answers else {}
     guesses = [
         (row.run, row.category, 1.0 / len(offered_letters(row.options)))
         for row in rows
@@ -188,7 +172,8 @@ def build_table(
 ) -> ReportTable:
     """A table for ``runs`` (name → result lines) of one benchmark; with ``settings`` (name →
     the run's ``config.json``), the paper's numbers beside the runs that reproduce a row."""
-    columns = COLUMNS[benchmark]
+    record = benchmark_record(benchmark)
+    columns = list(record.columns)
     table_rows: dict[str, dict[str, tuple[float, float, int]]] = {}
     chance: dict[str, float] = {}
     paper: dict[str, dict[str, dict[str, float]]] = {}
@@ -220,23 +205,24 @@ def build_table(
                 continue
             numbers = {("Multi-view" if c == "BLINK MV" else c): v for c, v in row.values.items()}
             paper.setdefault(name, {})[label] = numbers
-            mindcube_note = f"note: {MINDCUBE_COMPOSITION_NOTE}"
-            if benchmark == "mindcube" and mindcube_note not in notes.get(name, []):
-                notes.setdefault(name, []).append(mindcube_note)
-    if benchmark == "vsibench":  # the paper's table 2 puts BLINK Multi-view beside VSI
-        blink = build_table(runs, "blink", settings)
-        if blink.rows:
-            columns = [*columns, "BLINK MV"]
-            for name, cells in blink.rows.items():
-                if "Multi-view" in cells:  # rows of other categories give no cell
-                    table_rows.setdefault(name, {})["BLINK MV"] = cells["Multi-view"]
-            for name, labels in blink.paper.items():
+            for note in record.notes:
+                if note not in notes.get(name, []):
+                    notes.setdefault(name, []).append(note)
+    if record.beside is not None:  # the paper's table 2 puts BLINK Multi-view beside VSI
+        other, its_column, column = record.beside
+        beside = build_table(runs, other, settings)
+        if beside.rows:
+            columns = [*columns, column]
+            for name, cells in beside.rows.items():
+                if its_column in cells:  # rows of other categories give no cell
+                    table_rows.setdefault(name, {})[column] = cells[its_column]
+            for name, labels in beside.paper.items():
                 for label, numbers in labels.items():
-                    paper.setdefault(name, {})[label] = {"BLINK MV": numbers["Multi-view"]}
-            for name, lines in blink.paper_notes.items():
+                    paper.setdefault(name, {})[label] = {column: numbers[its_column]}
+            for name, lines in beside.paper_notes.items():
                 notes.setdefault(name, []).extend(lines)
-            if "Multi-view" in blink.chance:
-                chance["BLINK MV"] = blink.chance["Multi-view"]
+            if its_column in beside.chance:
+                chance[column] = beside.chance[its_column]
     return ReportTable(benchmark, columns, table_rows, chance, paper, notes)
 
 

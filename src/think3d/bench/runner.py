@@ -25,6 +25,7 @@ from typing import Any
 from think3d._io import atomic_write_json, json_text, safe_name
 from think3d.agent import SceneSource, Task, Think3DAgent
 from think3d.agent.episode import Episode, ObservationStep
+from think3d.bench.benchmarks import BENCHMARK_RECORDS
 from think3d.bench.results import RESULTS, RETRIED, ResultRow, read_results
 from think3d.bench.samples import Sample
 from think3d.bench.scoring import is_correct
@@ -182,7 +183,7 @@ def _run_job(job: EvalJob, agent: Think3DAgent, folder: Path, scene_for: SceneFo
             id=sample.id,
             options_in_question=sample.options_in_question,
             benchmark=sample.benchmark or None,
-            video_frames=sample.benchmark == "vsibench",  # 7 frames of one video, in order
+            video_frames=_is_video(sample),
         )
         episode = agent.run(task, scene_for(sample, images))
     except Think3DError as exc:  # data or reconstruction problems: recorded, counted wrong
@@ -246,3 +247,9 @@ def _episode_row(job: EvalJob, agent: Think3DAgent, episode: Episode, trajectory
             )
         ),
     )
+
+
+def _is_video(sample: Sample) -> bool:
+    """The sample's images are frames of one video, in order (VSI-Bench's 7)."""
+    record = BENCHMARK_RECORDS.get(sample.benchmark or "")
+    return record is not None and record.video_frames

@@ -45,6 +45,12 @@ PolicyName = Literal[
 ]
 Ablation = Literal["table3-row1", "table3-row2", "table3-row3", "table3-row4"]
 Dtype = Literal["auto", "fp32", "bf16"]
+BENCHMARK_NAMES = ("mindcube", "blink", "vsibench")
+"""The benchmark registry's names (think3d.bench.benchmarks), for the options' help; the
+commands themselves check a name against the registry."""
+BenchmarkOption = Annotated[
+    str, typer.Option(help=", ".join(BENCHMARK_NAMES) + " (think3d.bench.benchmarks).")
+]
 
 app = typer.Typer(
     name="think3d",

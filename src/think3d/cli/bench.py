@@ -12,6 +12,7 @@ from think3d.cli._app import (
     AblationOption,
     ApiKeyOption,
     BackendOption,
+    BenchmarkOption,
     DeviceOption,
     MaxImagesOption,
     MaxTokensOption,
@@ -50,7 +51,7 @@ def score(
             "(--from)."
         ),
     ],
-    benchmark: Annotated[str, typer.Option(help="blink, mindcube or vsibench.")],
+    benchmark: BenchmarkOption,
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files (for answers).")] = None,
     output_path: Annotated[
         Path | None, typer.Option("--output", "-o", help="Scored JSONL (default: beside).")
@@ -98,14 +99,16 @@ def score(
 
 @app.command("eval")
 def evaluate(
-    benchmark: Annotated[str, typer.Option(help="mindcube, blink or vsibench.")],
+    benchmark: BenchmarkOption,
     out: Annotated[Path, typer.Option(help="Run folder (rerun the command to resume).")],
     model: Annotated[
         str, typer.Option(help="Model spec (see README); none with --policy geometry.")
     ] = "",
     subset: Annotated[
         str,
-        typer.Option(help="mindcube: tiny (MindCube-1K) | sample-40; blink: val; vsibench: tiny."),
+        typer.Option(
+            help="mindcube: tiny (MindCube-1K) | sample-40; blink: val; vsibench: tiny | all."
+        ),
     ] = "tiny",
     policy: PolicyOption = "think3d",
     runs: Annotated[

@@ -10,6 +10,7 @@ from rich.table import Table
 
 from think3d.cli._app import (
     BackendOption,
+    BenchmarkOption,
     DeviceOption,
     Dtype,
     FramesOption,
@@ -87,7 +88,7 @@ def reconstruct_command(
 
 @cache_app.command("build")
 def cache_build(
-    benchmark: Annotated[str, typer.Option(help="mindcube, blink or vsibench.")],
+    benchmark: BenchmarkOption,
     subset: Annotated[str, typer.Option(help="Which subset.")] = "tiny",
     shard: Annotated[str, typer.Option(help="i/n: this process takes every n-th sample.")] = "0/1",
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
