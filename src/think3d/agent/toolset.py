@@ -92,7 +92,7 @@ class ToolBudget:
 
     def refusal(self, name: str) -> str | None:
         """The observation refusing a call to ``name`` now, or ``None`` when it may run."""
-        if name in IMAGE_TOOLS or name not in TOOL_NAMES:
+        if name not in TOOLS or TOOLS[name].draws_image:
             return refusal(self.max_renders) if self.renders >= self.max_renders else None
         if self.tool_calls >= self.max_tool_calls:
             return (
@@ -103,7 +103,7 @@ class ToolBudget:
 
     def spend(self, name: str) -> None:
         """Count a successful call to ``name``."""
-        if name in IMAGE_TOOLS:
+        if TOOLS[name].draws_image:
             self.renders += 1
         else:
             self.tool_calls += 1
@@ -140,8 +140,8 @@ class CallOutcome:
 
 @dataclass(frozen=True)
 class ToolSet:
-    """The tools offered: ``names`` (a subset of :data:`TOOL_NAMES`, in that order) and the
-    render tool's settings (its Table 3 row and views).
+    """The tools offered: ``names`` (registered tools, :data:`~think3d.agent.tools.TOOLS`, in
+    its order) and the render tool's settings (its Table 3 row and views).
 
     >>> ToolSet.parse("spatial").label
     'spatial'
@@ -153,11 +153,11 @@ class ToolSet:
     render: ToolSpec = RENDER_VIEW
 
     def __post_init__(self) -> None:
-        unknown = [name for name in self.names if name not in TOOL_NAMES]
+        unknown = [name for name in self.names if name not in TOOLS]
         if unknown or not self.names:
             raise InvalidInputError(
                 f"tools: {', '.join(map(str, unknown)) or 'none'}; use a set "
-                f"({', '.join(TOOL_SETS)}) or a comma-separated list of {', '.join(TOOL_NAMES)}"
+                f"({', '.join(TOOL_SETS)}) or a comma-separated list of {', '.join(TOOLS)}"
             )
 
     @classmethod
@@ -169,13 +169,13 @@ class ToolSet:
             items = [item.strip() for item in text.split(",") if item.strip()]
         else:
             items = list(text)
-        unknown = [item for item in items if item not in TOOL_NAMES]
+        unknown = [item for item in items if item not in TOOLS]
         if unknown or not items:
             raise InvalidInputError(
                 f"tools: {echo(text)} is not a tool set; use one of {', '.join(TOOL_SETS)} or a "
-                f"comma-separated list of {', '.join(TOOL_NAMES)}"
+                f"comma-separated list of {', '.join(TOOLS)}"
             )
-        return cls(tuple(name for name in TOOL_NAMES if name in items), render)
+        return cls(tuple(name for name in TOOLS if name in items), render)
 
     @property
     def label(self) -> str:

@@ -42,9 +42,11 @@ __all__ = [
     "write_report",
 ]
 
-_TABLES = sorted(BENCHMARK_RECORDS.values(), key=lambda record: record.table_order)
-COLUMNS = {record.name: list(record.columns) for record in _TABLES}
-"""Each benchmark's report columns (from its record), in the report's order."""
+COLUMNS = {
+    record.name: list(record.columns)
+    for record in sorted(BENCHMARK_RECORDS.values(), key=lambda record: record.table_order)
+}
+"""The built-in benchmarks' report columns (each record's own), in the report's order."""
 
 
 @dataclass(frozen=True)
@@ -324,7 +326,9 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     sections: list[str] = []
     summary: dict[str, dict[str, Any]] = {"tables": {}, "tool_use": {}}
-    for benchmark in COLUMNS:  # only known benchmarks get tables: their columns are fixed
+    # Only registered benchmarks get tables (their columns are fixed), in the paper's order.
+    for record in sorted(BENCHMARK_RECORDS.values(), key=lambda r: r.table_order):
+        benchmark = record.name
         table = build_table(runs, benchmark, settings)
         if not table.rows:
             continue
