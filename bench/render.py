@@ -30,8 +30,9 @@ import numpy as np  # noqa: E402
 from _kernels_before import render_before23  # noqa: E402
 from _timing import median_ms  # noqa: E402
 from think3d import RenderOptions, Scene, encode_image, render_view  # noqa: E402
+from think3d._raster import _first_pass_params, _shares  # noqa: E402
 from think3d.geometry import make_view  # noqa: E402
-from think3d.render import _first_pass_params, _render, _shares  # noqa: E402
+from think3d.render import _render  # noqa: E402
 from think3d.scene import Camera  # noqa: E402
 from think3d.synthetic import demo_room  # noqa: E402
 from think3d.threads import limit_threads  # noqa: E402

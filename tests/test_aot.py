@@ -12,7 +12,8 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from think3d import _aot, _kernels, render
+from think3d import _aot, _kernels, draw
+from think3d import _raster as render
 from think3d.render import render_view
 from think3d.synthetic import demo_room
 
@@ -53,9 +54,11 @@ def test_compiled_and_jit_views_are_identical(monkeypatch, compiled):
     def render_all() -> list[np.ndarray]:
         return [render_view(scene, 2, *view, 200).image for view in views]
 
-    monkeypatch.setattr(render, "kernels", lambda: _kernels)
+    for module in (render, draw):  # the rasteriser and the glyphs' lines
+        monkeypatch.setattr(module, "kernels", lambda: _kernels)
     jit = render_all()
-    monkeypatch.setattr(render, "kernels", lambda: compiled)
+    for module in (render, draw):
+        monkeypatch.setattr(module, "kernels", lambda: compiled)
     for a, b in zip(render_all(), jit, strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -154,10 +157,10 @@ def test_the_module_name_follows_the_kernel_source(monkeypatch, tmp_path):
 def test_drawing_refuses_images_the_kernels_cannot_write():
     scene = demo_room(48, 36)
     result = render_view(scene, 1, "global", 30.0, 20.0, 64)
-    with pytest.raises(render.InvalidInputError, match="C-contiguous"):
-        render.draw_camera_glyphs(result.image[:, ::2], scene, result.camera)
-    with pytest.raises(render.InvalidInputError, match="uint8"):
-        render.draw_marker(result.image.astype(np.float32), "a", 10.0, 10.0)
+    with pytest.raises(draw.InvalidInputError, match="C-contiguous"):
+        draw.draw_camera_glyphs(result.image[:, ::2], scene, result.camera)
+    with pytest.raises(draw.InvalidInputError, match="uint8"):
+        draw.draw_marker(result.image.astype(np.float32), "a", 10.0, 10.0)
 
 
 def test_an_install_the_user_cannot_write_builds_into_the_user_cache(monkeypatch, tmp_path):

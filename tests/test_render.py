@@ -65,7 +65,7 @@ def test_kernel_matches_reference_pixel_for_pixel(seed: int, splat: int, point_s
 def test_parallel_render_is_identical_to_the_reference(monkeypatch, threads, splat, point_size):
     """The threaded path (shares of the cloud, merged keys, filter and resolve by rows) gives
     the serial result exactly, ties across shares included."""
-    from think3d import render
+    from think3d import _raster as render
 
     monkeypatch.setattr(render, "_POINTS_PER_THREAD", 100)
     monkeypatch.setattr(render, "current_threads", lambda: threads)
@@ -83,7 +83,7 @@ def test_threaded_renders_from_several_threads_at_once_do_not_interfere(monkeypa
     pool. Every result equals the serial one."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from think3d import render
+    from think3d import _raster as render
 
     points, colors = random_cloud(4000, 9)
     cameras = [

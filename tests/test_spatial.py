@@ -262,7 +262,7 @@ def test_a_tilted_scene_maps_level():
 
 
 def test_named_points_appear_on_the_map(boxes_scene):
-    from think3d.render import _MARKER_COLOR
+    from think3d.draw import _MARKER_COLOR
     from think3d.spatial import top_down_map
 
     camera = boxes_scene.camera(1)

@@ -21,17 +21,12 @@ from typing import Any
 import numpy as np
 
 from think3d._checks import is_number
+from think3d._raster import index_window
+from think3d.draw import draw_camera_glyphs, draw_marker, draw_scale_bar
 from think3d.errors import InvalidInputError
 from think3d.geometry import elevation_angle, gravity_up, heading_angle
 from think3d.limits import MAX_RENDER_SIDE
-from think3d.render import (
-    RenderOptions,
-    draw_camera_glyphs,
-    draw_marker,
-    draw_scale_bar,
-    index_window,
-    render_scene,
-)
+from think3d.render import RenderOptions, render_scene
 from think3d.scene import Camera, Scene, median
 
 __all__ = [
