@@ -18,7 +18,7 @@ SOURCE = Path(think3d.__file__).parent
 LAYERS: list[set[str]] = [
     {"errors", "limits", "_tags", "_redact", "_keys", "_deprecation"},
     {"_checks", "_io", "_json", "threads"},
-    {"scene", "images", "extractors", "_kernels"},
+    {"scene", "scene_io", "images", "extractors", "_kernels"},
     {"answers", "geometry", "models", "_aot"},
     {"render", "_raster", "draw", "synthetic", "recon", "spatial"},
     {"agent"},

@@ -12,7 +12,6 @@ Convention:
 from __future__ import annotations
 
 import functools
-import io
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -23,14 +22,19 @@ from typing import Any
 import numpy as np
 
 from think3d._checks import check_array
-from think3d._io import atomic_open, atomic_write_bytes, atomic_write_json
 from think3d._json import parse_json
 from think3d.errors import InvalidInputError, SceneFileError
-from think3d.limits import MAX_SCENE_BYTES, MAX_SCENE_CAMERAS, MAX_SCENE_POINTS, echo
+from think3d.limits import MAX_SCENE_POINTS, echo
+from think3d.scene_io import (
+    SCENE_FORMAT_VERSION,
+    read_scene_arrays,
+    write_cameras_json,
+    write_ply,
+    write_scene_arrays,
+)
 
 __all__ = ["SCENE_FORMAT_VERSION", "Camera", "Scene", "load_scene", "scene_from_rgbd"]
 
-SCENE_FORMAT_VERSION = 1
 _ROTATION_TOLERANCE = 1e-3
 # Cap on the points used for robust statistics (center, fit); a fixed stride keeps it exact and
 # deterministic while costing a few milliseconds on millions of points.
@@ -371,9 +375,7 @@ class Scene:
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the scene as an uncompressed ``.npz`` atomically; returns the path."""
-        path = Path(path)
-        arrays: dict[str, Any] = {  # Any: numpy's stubs reserve allow_pickle among **kwds
-            "format_version": np.asarray(SCENE_FORMAT_VERSION, dtype=np.int32),
+        arrays = {
             "points": self.points,
             "colors": self.colors,
             "K": np.stack([camera.K for camera in self.cameras]),
@@ -385,52 +387,16 @@ class Scene:
         }
         if self.conf is not None:
             arrays["conf"] = self.conf
-        # Uncompressed: the points and colors of a 1M-point scene load in 8 ms, against 37 ms
-        # compressed (2.6x the bytes on disk); the cache reads scenes far more than it writes.
-        with atomic_open(path) as handle:
-            np.savez(handle, **arrays)
-        return path
+        return write_scene_arrays(path, arrays)
 
     def export_ply(self, path: str | os.PathLike[str]) -> Path:
         """Write the points and colors as a binary little-endian PLY (Open3D, MeshLab)."""
-        header = (
-            "ply\nformat binary_little_endian 1.0\n"
-            "comment written by think3d\n"
-            f"element vertex {self.num_points}\n"
-            "property float x\nproperty float y\nproperty float z\n"
-            "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-            "end_header\n"
-        ).encode("ascii")
-        vertex = np.empty(
-            self.num_points,
-            dtype=[
-                ("x", "<f4"),
-                ("y", "<f4"),
-                ("z", "<f4"),
-                ("red", "u1"),
-                ("green", "u1"),
-                ("blue", "u1"),
-            ],
-        )
-        for axis, name in enumerate("xyz"):
-            vertex[name] = self.points[:, axis]
-        for channel, name in enumerate(("red", "green", "blue")):
-            vertex[name] = self.colors[:, channel]
-        atomic_write_bytes(path, header + vertex.tobytes())
-        return Path(path)
+        return write_ply(path, self.points, self.colors)
 
     def export_cameras_json(self, path: str | os.PathLike[str]) -> Path:
         """Write the cameras (1-based numbers, K, camera-to-world, center) as JSON."""
-        document = {
-            "convention": "OpenCV camera frame (x right, y down, z forward); c2w maps camera "
-            "to world; pixel centers at integer coordinates; cameras numbered from 1",
-            "cameras": [camera.to_json(k) for k, camera in enumerate(self.cameras, start=1)],
-        }
-        atomic_write_json(path, document)
-        return Path(path)
-
-
-_REQUIRED_FIELDS = ("points", "colors", "K", "c2w", "image_size")
+        cameras = [camera.to_json(k) for k, camera in enumerate(self.cameras, start=1)]
+        return write_cameras_json(path, cameras)
 
 
 def load_scene(path: str | os.PathLike[str], *, max_points: int = MAX_SCENE_POINTS) -> Scene:
@@ -446,32 +412,7 @@ def load_scene(path: str | os.PathLike[str], *, max_points: int = MAX_SCENE_POIN
             the wrong shape or type, or holds NaN/inf; the message names the file and field.
     """
     path = Path(path)
-    if not path.is_file():
-        raise SceneFileError(f"{path}: no such scene file (make one with `think3d demo-scene`)")
-    try:
-        # Read once into memory: the size check and the load see the same bytes even if the
-        # file is replaced in between (the cache's writers replace files atomically).
-        raw = path.read_bytes()
-        _check_scene_size(io.BytesIO(raw), max_points)
-        data = dict(np.load(io.BytesIO(raw), allow_pickle=False))  # never unpickle a file
-    except SceneFileError as exc:
-        raise SceneFileError(f"{path}: {exc}") from None
-    except Exception as exc:  # numpy and zipfile raise many types for a damaged file
-        raise SceneFileError(f"{path}: not a readable scene .npz ({exc})") from None
-    missing = [name for name in _REQUIRED_FIELDS if name not in data]
-    if missing:
-        raise SceneFileError(f"{path}: missing field(s) {', '.join(missing)}")
-    stored = np.asarray(data.get("format_version", SCENE_FORMAT_VERSION))
-    if stored.shape != () or stored.dtype.kind not in "iu":
-        raise SceneFileError(
-            f"{path}: format_version must be one integer, got {echo(stored.tolist())}"
-        )
-    version = int(stored)
-    if version > SCENE_FORMAT_VERSION:  # older versions read; a newer one may mean other fields
-        raise SceneFileError(
-            f"{path}: format_version {version} is newer than this think3d "
-            f"({SCENE_FORMAT_VERSION}); upgrade think3d"
-        )
+    data = read_scene_arrays(path, max_points=max_points)
     try:
         dims: dict[str, int] = {}
         intrinsics = check_array("K", data["K"], ("T", 3, 3), dims=dims, error=SceneFileError)
@@ -497,49 +438,6 @@ def load_scene(path: str | os.PathLike[str], *, max_points: int = MAX_SCENE_POIN
         raise SceneFileError(f"{path}: {exc}") from exc
     except (InvalidInputError, ValueError, TypeError, IndexError, OverflowError) as exc:
         raise SceneFileError(f"{path}: {exc}") from exc
-
-
-CAMERA_ARRAYS = dict.fromkeys(("K.npy", "c2w.npy", "image_size.npy"), MAX_SCENE_CAMERAS)
-"""The per-camera arrays of a scene file and their limit on cameras."""
-
-
-def _check_scene_size(source: io.BytesIO, max_points: int) -> None:
-    """Refuse a scene whose arrays are too large, reading only the zip directory and each
-    array's ``.npy`` header (a few bytes decompressed per array)."""
-    import zipfile  # here, not at import (4 ms before a first frame)
-
-    with zipfile.ZipFile(source) as bundle:
-        members = bundle.infolist()
-        declared = sum(member.file_size for member in members)
-        if declared > MAX_SCENE_BYTES:
-            raise SceneFileError(
-                f"its arrays would take {declared / 1e9:.1f} GB (at most "
-                f"{MAX_SCENE_BYTES / 1e9:.1f} GB, think3d.limits.MAX_SCENE_BYTES)"
-            )
-        for member in members:
-            limit = CAMERA_ARRAYS.get(member.filename, max_points)
-            if member.filename not in ("points.npy", "colors.npy", "conf.npy", *CAMERA_ARRAYS):
-                continue
-            with bundle.open(member) as handle:
-                major, _ = np.lib.format.read_magic(handle)
-                read_header = (
-                    np.lib.format.read_array_header_1_0
-                    if major == 1
-                    else np.lib.format.read_array_header_2_0
-                )
-                shape, _, _ = read_header(handle)
-            count = int(shape[0]) if shape else 0
-            if member.filename in CAMERA_ARRAYS and count > limit:
-                # A million cameras fit in a 1.6 MB file and take a minute to build.
-                raise SceneFileError(
-                    f"{member.filename[:-4]}: {count:,} cameras, more than the limit of "
-                    f"{limit:,} (think3d.limits.MAX_SCENE_CAMERAS)"
-                )
-            if count > limit:
-                raise SceneFileError(
-                    f"{member.filename[:-4]}: {count:,} points, more than the limit of "
-                    f"{max_points:,} (load_scene(..., max_points=N) to allow more)"
-                )
 
 
 def scene_from_rgbd(
