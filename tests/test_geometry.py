@@ -281,7 +281,9 @@ def test_paper_views_orbit_the_centroid_without_back_off():
 
     scene = _elongated_scene()
     paper = ViewOptions.paper()
-    assert paper.is_paper and not ViewOptions().is_paper
+    with pytest.warns(DeprecationWarning, match="ViewOptions.paper"):
+        assert paper.is_paper and not ViewOptions().is_paper
+    assert paper == ViewOptions.preset("paper") and ViewOptions() == ViewOptions.preset("ours")
     np.testing.assert_allclose(scene.centroid, scene.points.astype(np.float64).mean(axis=0))
     assert np.abs(scene.centroid - scene.center).max() > 1e-3  # mean and median differ here
     for mode in ("global", "ego"):

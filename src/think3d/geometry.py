@@ -88,8 +88,29 @@ class ViewOptions:
         """The paper's views: Eq. 3 about the centroid, no back-off, Eq. 4 with ``K_i``."""
         return cls(zoom=zoom, back_off=False, ego_fov_deg=None, center="mean")
 
+    @classmethod
+    def preset(
+        cls,
+        name: str,
+        *,
+        zoom: float = 1.0,
+        back_off: bool = True,
+        ego_fov_deg: float | None = 110.0,
+    ) -> ViewOptions:
+        """The views of a preset: ``"ours"`` with its fine options, or ``"paper"`` (Eq. 3/4
+        exactly: :meth:`paper` with ``zoom``; ``back_off`` and ``ego_fov_deg`` do not apply)."""
+        if name == "paper":
+            return cls.paper(zoom=zoom)
+        if name != "ours":
+            raise InvalidInputError(f"view preset: {name!r}; use 'ours' or 'paper'")
+        return cls(zoom=zoom, back_off=back_off, ego_fov_deg=ego_fov_deg)
+
     @property
     def is_paper(self) -> bool:
+        """Deprecated (unused): compare with :meth:`paper` instead."""
+        from think3d._deprecation import warn_renamed
+
+        warn_renamed("ViewOptions.is_paper", "options == ViewOptions.paper(options.zoom)")
         return not self.back_off and self.ego_fov_deg is None and self.center == "mean"
 
     def __post_init__(self) -> None:

@@ -223,13 +223,12 @@ def _view_options(view_preset: str, zoom: float, back_off: bool, fov: float) -> 
     """``--views paper`` is the paper's Eq. 3/4 exactly; ``ours`` takes the fine options."""
     from think3d.geometry import ViewOptions
 
-    if view_preset == "paper":
-        if fov != 110.0:
-            raise Think3DError("--views paper keeps the anchor's intrinsics; drop --fov")
-        return ViewOptions.paper(zoom=zoom)  # no back-off, whatever --back-off says
-    if view_preset != "ours":
+    if view_preset == "paper" and fov != 110.0:
+        raise Think3DError("--views paper keeps the anchor's intrinsics; drop --fov")
+    if view_preset not in ("ours", "paper"):
         raise Think3DError(f"--views: {view_preset!r}; use 'ours' or 'paper'")
-    return ViewOptions(zoom=zoom, back_off=back_off, ego_fov_deg=fov)
+    # "paper": no back-off, whatever --back-off says.
+    return ViewOptions.preset(view_preset, zoom=zoom, back_off=back_off, ego_fov_deg=fov)
 
 
 def _check_finite(*, positive: bool = False, **values: float) -> None:

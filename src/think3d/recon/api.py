@@ -11,7 +11,7 @@ from think3d.recon.base import Progress, ReconstructionSettings, Reconstructor, 
 from think3d.recon.cache import SceneCache, image_digest, key_of_digests
 from think3d.scene import Scene
 
-__all__ = ["Reconstruction", "reconstruct"]
+__all__ = ["Reconstruction", "reconstruct", "reconstruction_key"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,7 +61,7 @@ def reconstruct(
     seconds["load images"] = time.perf_counter() - started
     reconstructor = backend if backend is not None else create_backend()
     digests = [image_digest(image) for image in arrays]  # hashed once: the key and the source
-    key = key_of_digests(digests, reconstructor.name, reconstructor.weights_id, settings.to_json())
+    key = _key(digests, reconstructor, settings)
     store = SceneCache() if cache is True else (cache or None)
     if store is not None:
         started = time.perf_counter()
@@ -84,3 +84,20 @@ def reconstruct(
     if store is not None:
         scene = store.put(key, scene)
     return Reconstruction(scene=scene, cache_hit=False, key=key, seconds=seconds)
+
+
+def reconstruction_key(
+    images: Sequence[ImageInput],
+    backend: Reconstructor,
+    settings: ReconstructionSettings | None = None,
+) -> str:
+    """The cache key :func:`reconstruct` reads and fills for ``images`` made by ``backend``
+    with ``settings``, without reconstructing (a data set that names each row's scene,
+    ``SceneCache().path(key)``, before every shard has reconstructed it)."""
+    digests = [image_digest(image) for image in load_images(images)]
+    return _key(digests, backend, settings or ReconstructionSettings())
+
+
+def _key(digests: Sequence[str], backend: Reconstructor, settings: ReconstructionSettings) -> str:
+    """The one cache key of a reconstruction (images, backend, its weights, the settings)."""
+    return key_of_digests(digests, backend.name, backend.weights_id, settings.to_json())

@@ -149,8 +149,9 @@ def build_data(
     from think3d.bench.datasets import load_mindcube_table
     from think3d.images import load_images
     from think3d.recon.api import reconstruct as reconstruct_scene
+    from think3d.recon.api import reconstruction_key
     from think3d.recon.base import ReconstructionSettings
-    from think3d.recon.cache import SceneCache, cache_key
+    from think3d.recon.cache import SceneCache
 
     index, count = shard
     folder = Path(out)
@@ -171,7 +172,7 @@ def build_data(
     paths: dict[str, str] = {}
     for sample in chosen.samples:
         images = load_images(list(sample.images))
-        key = cache_key(images, reconstructor.name, reconstructor.weights_id, settings.to_json())
+        key = reconstruction_key(images, reconstructor, settings)
         if reconstruct and sample.id in mine and cache.get(key) is None:
             reconstruct_scene(images, reconstructor, settings=settings, cache=cache)
         paths[sample.id] = str(cache.path(key))

@@ -132,7 +132,7 @@ class ToolSpec:
 
     @property
     def view_options(self) -> ViewOptions:
-        return ViewOptions.paper() if self.view_preset == "paper" else ViewOptions()
+        return ViewOptions.preset(self.view_preset)
 
     @property
     def ablation(self) -> Ablation | None:
