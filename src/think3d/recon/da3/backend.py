@@ -5,19 +5,21 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from contextlib import AbstractContextManager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from think3d.errors import ReconstructionError
-from think3d.recon.base import Progress, ReconstructionSettings
+from think3d.recon.base import ReconstructionSettings
 from think3d.recon.checkpoints import weights_fingerprint
 from think3d.recon.da3.network import DA3Network
 from think3d.recon.da3.preprocess import DA3_PROCESS_RES, Placement, da3_resize, normalise
 from think3d.recon.da3.weights import Preset, load_da3, resolve_weights
-from think3d.recon.pi3.backend import resolve_device
 from think3d.recon.postprocess import reanchor, select_points
+from think3d.recon.torch_backend import TorchReconstructor, resolve_device
 from think3d.scene import Camera, Scene
 
 __all__ = ["DA3_CONF_PERCENTILE", "DA3Reconstructor", "da3_points"]
@@ -26,7 +28,7 @@ DA3_CONF_PERCENTILE = 40.0
 """Pixels at or below this percentile of ``depth_conf`` are dropped (the official GLB export)."""
 
 
-class DA3Reconstructor:
+class DA3Reconstructor(TorchReconstructor):
     """Reconstruct with Depth Anything 3 (SMALL or BASE, Apache-2.0 weights).
 
     Args:
@@ -56,18 +58,15 @@ class DA3Reconstructor:
         weights_id: str | None = None,
         threads: int | None = None,
     ) -> None:
-        self.device = resolve_device(device)
         self.process_res = process_res
         self.conf_percentile = conf_percentile
         self.dtype = dtype or torch.float32  # None: fp32, the official network's function
-        self.threads = threads
-        self._network = network
         if network is not None:
-            self._weights_path: Path | None = None
-            self._weights_id = weights_id or "in-memory network"
+            path, named = None, weights_id or "in-memory network"
         else:
-            self._weights_path = resolve_weights(weights, preset)
-            self._weights_id = weights_id or f"da3:{weights_fingerprint(self._weights_path)}"
+            path = resolve_weights(weights, preset)
+            named = weights_id or f"da3:{weights_fingerprint(path)}"
+        super().__init__(resolve_device(device), network, path, named, threads)
 
     @property
     def weights_id(self) -> str:
@@ -75,33 +74,28 @@ class DA3Reconstructor:
         precision = "" if self.dtype == torch.float32 else f":{str(self.dtype).split('.')[-1]}"
         return f"{self._weights_id}:res{self.process_res}:p{self.conf_percentile:g}{precision}"
 
-    def network(self) -> torch.nn.Module:
-        if self._network is None:
-            assert self._weights_path is not None
-            self._network = load_da3(self._weights_path, device=self.device)
-        return self._network
+    def load(self, weights_path: Path) -> torch.nn.Module:
+        return load_da3(weights_path, device=self.device)
 
-    def reconstruct(
-        self,
-        images: Sequence[np.ndarray],
-        settings: ReconstructionSettings,
-        progress: Progress | None = None,
-    ) -> Scene:
-        report = progress or (lambda stage: None)
-        report("load")
-        network = self.network()
-        report("preprocess")
+    def prepare(
+        self, images: Sequence[np.ndarray]
+    ) -> tuple[torch.Tensor, tuple[np.ndarray, list[Placement]]]:
         resized, placements = da3_resize(images, self.process_res)
-        batch = torch.from_numpy(normalise(resized))[None].to(self.device)
-        report("forward")
-        if self.threads is not None and self.device.type == "cpu":
-            torch.set_num_threads(self.threads)
-        autocast = torch.autocast(
+        return torch.from_numpy(normalise(resized))[None].to(self.device), (resized, placements)
+
+    def precision(self) -> AbstractContextManager[Any]:
+        return torch.autocast(
             self.device.type, dtype=self.dtype, enabled=self.dtype != torch.float32
         )
-        with torch.inference_mode(), autocast:
-            output = network(batch)
-        report("filter")
+
+    def to_scene(
+        self,
+        output: Any,
+        prepared: Any,
+        images: Sequence[np.ndarray],
+        settings: ReconstructionSettings,
+    ) -> Scene:
+        resized, placements = prepared
         return da3_points(
             depth=output["depth"][0].float().cpu().numpy(),
             depth_conf=output["depth_conf"][0].float().cpu().numpy(),

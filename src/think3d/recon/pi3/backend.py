@@ -5,49 +5,23 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from think3d.errors import InvalidInputError
-from think3d.limits import echo
-from think3d.recon.base import Progress, ReconstructionSettings
-from think3d.recon.pi3.network import Pi3
+from think3d.recon.base import ReconstructionSettings
+from think3d.recon.pi3.network import Pi3, Pi3Output
 from think3d.recon.pi3.weights import load_pi3, resolve_weights, weights_fingerprint
 from think3d.recon.postprocess import points_to_scene
 from think3d.recon.preprocess import pi3_resize
+from think3d.recon.torch_backend import TorchReconstructor, resolve_device
 from think3d.scene import Scene
 
 __all__ = ["Pi3Reconstructor", "resolve_device"]
 
 
-def resolve_device(device: str) -> torch.device:
-    """``"auto"`` is CUDA when available, else the CPU; anything else must name a device this
-    PyTorch can use (a typo or CUDA on a CPU-only build is an input error, said now)."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        resolved = torch.device(device)
-    except (RuntimeError, TypeError, ValueError):
-        raise InvalidInputError(
-            f"device: {echo(device)} is not a device; use auto, cpu, cuda or cuda:N"
-        ) from None
-    if resolved.type == "cuda":
-        if not torch.cuda.is_available():
-            raise InvalidInputError(
-                f"device: {device}: this PyTorch has no usable CUDA (a CPU-only build, or no "
-                "GPU); use --device cpu or auto"
-            )
-        if resolved.index is not None and resolved.index >= torch.cuda.device_count():
-            raise InvalidInputError(
-                f"device: {device}: there are {torch.cuda.device_count()} CUDA devices"
-            )
-    elif resolved.type not in ("cpu", "mps"):
-        raise InvalidInputError(f"device: {device}: use auto, cpu, cuda or cuda:N")
-    return resolved
-
-
-class Pi3Reconstructor:
+class Pi3Reconstructor(TorchReconstructor):
     """Reconstruct with Pi3. The network is loaded on first use and kept.
 
     Args:
@@ -69,44 +43,35 @@ class Pi3Reconstructor:
         weights_id: str | None = None,
         threads: int | None = None,
     ) -> None:
-        self.device = resolve_device(device)
-        self.threads = threads
-        self.dtype = dtype or (torch.bfloat16 if self.device.type == "cuda" else torch.float32)
-        self._network = network
+        resolved = resolve_device(device)
+        self.dtype = dtype or (torch.bfloat16 if resolved.type == "cuda" else torch.float32)
         if network is not None:
-            self._weights_path: Path | None = None
-            self._weights_id = weights_id or "in-memory network"
+            path, named = None, weights_id or "in-memory network"
         else:
-            self._weights_path = resolve_weights(weights)
-            self._weights_id = weights_id or weights_fingerprint(self._weights_path)
-
-    @property
-    def weights_id(self) -> str:
-        return self._weights_id
+            path = resolve_weights(weights)
+            named = weights_id or weights_fingerprint(path)
+        super().__init__(resolved, network, path, named, threads)
 
     def network(self) -> Pi3:
-        if self._network is None:
-            self._network = load_pi3(self._weights_path, device=self.device, dtype=self.dtype)
-        return self._network
+        network: Pi3 = super().network()
+        return network
 
-    def reconstruct(
-        self,
-        images: Sequence[np.ndarray],
-        settings: ReconstructionSettings,
-        progress: Progress | None = None,
-    ) -> Scene:
-        report = progress or (lambda stage: None)
-        report("load")
-        network = self.network()
-        report("preprocess")
+    def load(self, weights_path: Path) -> Pi3:
+        return load_pi3(weights_path, device=self.device, dtype=self.dtype)
+
+    def prepare(self, images: Sequence[np.ndarray]) -> tuple[torch.Tensor, np.ndarray]:
         resized = pi3_resize(images)
         batch = torch.from_numpy(resized).permute(0, 3, 1, 2)[None].float().div(255.0)
-        report("forward")
-        if self.threads is not None and self.device.type == "cpu":
-            torch.set_num_threads(self.threads)
-        with torch.inference_mode():
-            output = network(batch.to(self.device))
-        report("filter")
+        return batch.to(self.device), resized
+
+    def to_scene(
+        self,
+        output: Pi3Output,
+        prepared: Any,
+        images: Sequence[np.ndarray],
+        settings: ReconstructionSettings,
+    ) -> Scene:
+        resized = prepared
         return points_to_scene(
             points_world=output.points[0].cpu().numpy(),
             local_points=output.local_points[0].cpu().numpy(),
