@@ -3,7 +3,11 @@ the helpers that turn options into think3d objects."""
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
@@ -20,7 +24,7 @@ from rich.progress import (
 from rich.text import Text
 
 from think3d.errors import Think3DError
-from think3d.limits import MAX_VIDEO_FRAMES
+from think3d.limits import MAX_TURN_TOKENS, MAX_VIDEO_FRAMES
 from think3d.threads import default_threads, limit_threads
 
 if TYPE_CHECKING:
@@ -144,6 +148,107 @@ MaxTokensOption = Annotated[
 ]
 
 SceneArgument = Annotated[Path, typer.Argument(help="A scene .npz (see `think3d demo-scene`).")]
+
+AGENT_FLAGS: dict[str, tuple[Any, Any]] = {
+    "model": (
+        Annotated[
+            str, typer.Option(help="openai:MODEL[@URL], gemini:MODEL or hf:REPO (see README).")
+        ],
+        "",
+    ),
+    "api_key": (ApiKeyOption, None),
+    "max_renders": (
+        Annotated[
+            int,
+            typer.Option(
+                min=0, max=64, help="Render budget K (paper: 3; 2 for GPT-4.1/Gemini on VSI/BLINK)."
+            ),
+        ],
+        3,
+    ),
+    "policy": (PolicyOption, "think3d"),
+    "protocol": (ProtocolOption, None),
+    "view_preset": (ViewsOption, "ours"),
+    "ablation": (AblationOption, None),
+    "max_images": (MaxImagesOption, None),
+    "tools": (ToolsOption, "think3d"),
+    "max_tool_calls": (MaxToolCallsOption, 8),
+    "max_tokens": (MaxTokensOption, MAX_TURN_TOKENS),
+    "backend": (BackendOption, None),
+    "preset": (PresetOption, "small"),
+    "weights": (WeightsOption, None),
+    "device": (DeviceOption, "auto"),
+    "timeout": (TimeoutOption, 120.0),
+}
+"""The agent's flags of ``ask``, ``eval`` and ``serve``, declared once: name → (typer type,
+default). :func:`agent_flags` adds them to a command as one :class:`AgentFlags`."""
+
+
+@dataclass(frozen=True)
+class AgentFlags:
+    """The values of :data:`AGENT_FLAGS` on one command line."""
+
+    model: str
+    api_key: str | None
+    max_renders: int
+    policy: str
+    protocol: str | None
+    view_preset: str
+    ablation: str | None
+    max_images: int | None
+    tools: str
+    max_tool_calls: int
+    max_tokens: int
+    backend: str | None
+    preset: Literal["small", "base"]
+    weights: Path | None
+    device: str
+    timeout: float
+
+    def settings(self, **extra: Any) -> AgentSettings:
+        """The agent these flags describe (``extra``: a command's own settings, such as
+        ``eval``'s temperature)."""
+        return _agent_settings(
+            self.model,
+            api_key=self.api_key,
+            timeout=self.timeout,
+            policy=self.policy,
+            protocol=self.protocol,
+            max_renders=self.max_renders,
+            max_images=self.max_images,
+            max_tokens=self.max_tokens,
+            view_preset=self.view_preset,
+            ablation=self.ablation,
+            tools=self.tools,
+            max_tool_calls=self.max_tool_calls,
+            backend=_backend_options(self.backend, self.weights, self.device, self.preset),
+            **extra,
+        )
+
+
+def agent_flags(command: Callable[..., None]) -> Callable[..., None]:
+    """``command`` with the agent's flags (:data:`AGENT_FLAGS`), which it receives as one
+    ``agent: AgentFlags``. A flag the command declares itself (its own help; ``serve``'s
+    required ``--model``) is the command's declaration, and the command gets its value too."""
+    own = inspect.signature(command, eval_str=True)
+    declared = [p for p in own.parameters.values() if p.name != "agent"]
+    names = {p.name for p in declared}
+    added = [
+        inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=kind)
+        for name, (kind, default) in AGENT_FLAGS.items()
+        if name not in names
+    ]
+
+    @functools.wraps(command)
+    def run(**given: Any) -> None:
+        flags = AgentFlags(**{name: given[name] for name in AGENT_FLAGS})
+        command(agent=flags, **{key: value for key, value in given.items() if key in names})
+
+    # Typer reads the options from the signature (inspect.signature honours __signature__).
+    parameters = [*declared, *added]
+    run.__signature__ = own.replace(parameters=parameters)  # type: ignore[attr-defined]
+    run.__annotations__ = {p.name: p.annotation for p in parameters} | {"return": None}
+    return run
 
 
 @app.callback()

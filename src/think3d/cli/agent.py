@@ -9,36 +9,23 @@ from typing import Annotated
 import typer
 
 from think3d.cli._app import (
-    AblationOption,
-    ApiKeyOption,
-    BackendOption,
-    DeviceOption,
+    AgentFlags,
     FramesOption,
-    MaxImagesOption,
-    MaxTokensOption,
-    MaxToolCallsOption,
-    PolicyOption,
-    PresetOption,
-    ProtocolOption,
-    TimeoutOption,
-    ToolsOption,
-    ViewsOption,
-    WeightsOption,
-    _agent_settings,
-    _backend_options,
     _check_inputs,
     _model_name,
+    agent_flags,
     app,
     console,
     output,
     styled,
 )
 from think3d.errors import Think3DError
-from think3d.limits import MAX_TURN_TOKENS
 
 
 @app.command()
+@agent_flags
 def ask(
+    agent: AgentFlags,
     images: Annotated[
         list[Path] | None, typer.Argument(help="Input images, in camera order (camera 1 first).")
     ] = None,
@@ -46,29 +33,11 @@ def ask(
     option: Annotated[
         list[str] | None, typer.Option(help="An answer option (repeat; lettered A, B, ...).")
     ] = None,
-    model: Annotated[
-        str, typer.Option(help="openai:MODEL[@URL], gemini:MODEL or hf:REPO (see README).")
-    ] = "",
-    api_key: ApiKeyOption = None,
     video: Annotated[Path | None, typer.Option(help="Sample frames from this video.")] = None,
     frames: FramesOption = 7,
     scene: Annotated[
         Path | None, typer.Option(help="A precomputed scene (think3d reconstruct) to explore.")
     ] = None,
-    max_renders: Annotated[int, typer.Option(min=0, max=64, help="Render budget K.")] = 3,
-    policy: PolicyOption = "think3d",
-    view_preset: ViewsOption = "ours",
-    ablation: AblationOption = None,
-    protocol: ProtocolOption = None,
-    max_images: MaxImagesOption = None,
-    tools: ToolsOption = "think3d",
-    max_tool_calls: MaxToolCallsOption = 8,
-    max_tokens: MaxTokensOption = MAX_TURN_TOKENS,
-    backend: BackendOption = None,
-    preset: PresetOption = "small",
-    weights: WeightsOption = None,
-    device: DeviceOption = "auto",
-    timeout: TimeoutOption = 120.0,
     out: Annotated[Path | None, typer.Option(help="Folder for the trajectory.")] = None,
 ) -> None:
     """Ask a question about images; the model may explore the reconstructed scene."""
@@ -76,25 +45,11 @@ def ask(
     from think3d.scene import load_scene
     from think3d.viz.trajectory_page import write_trajectory_page
 
-    settings = _agent_settings(
-        model,
-        api_key=api_key,
-        timeout=timeout,
-        policy=policy,
-        protocol=protocol,
-        max_renders=max_renders,
-        max_images=max_images,
-        max_tokens=max_tokens,
-        view_preset=view_preset,
-        ablation=ablation,
-        tools=tools,
-        max_tool_calls=max_tool_calls,
-        backend=_backend_options(backend, weights, device, preset),
-    )
+    settings = agent.settings()
     if not question:
         raise Think3DError("--question is required")
     _check_inputs(images, video)
-    with console.status(f"asking {_model_name(model)}"):
+    with console.status(f"asking {_model_name(agent.model)}"):
         episode = ask_question(
             settings,
             question,

@@ -9,32 +9,17 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import typer
 
 from think3d.cli._app import (
-    AblationOption,
-    ApiKeyOption,
-    BackendOption,
+    AgentFlags,
     BenchmarkOption,
-    DeviceOption,
-    MaxImagesOption,
-    MaxTokensOption,
-    MaxToolCallsOption,
-    PolicyOption,
-    PresetOption,
-    ProtocolOption,
-    TimeoutOption,
-    ToolsOption,
-    ViewsOption,
-    WeightsOption,
-    _agent_settings,
-    _backend_options,
     _check_finite,
     _model_name,
     _progress,
+    agent_flags,
     app,
     output,
     styled,
 )
 from think3d.errors import Think3DError
-from think3d.limits import MAX_TURN_TOKENS
 
 if TYPE_CHECKING:
     from rich.progress import Progress
@@ -98,7 +83,9 @@ def score(
 
 
 @app.command("eval")
+@agent_flags
 def evaluate(
+    agent: AgentFlags,
     benchmark: BenchmarkOption,
     out: Annotated[Path, typer.Option(help="Run folder (rerun the command to resume).")],
     model: Annotated[
@@ -110,7 +97,6 @@ def evaluate(
             help="mindcube: tiny (MindCube-1K) | sample-40; blink: val; vsibench: tiny | all."
         ),
     ] = "tiny",
-    policy: PolicyOption = "think3d",
     runs: Annotated[
         int, typer.Option(min=1, help="Runs per sample (the paper's cells: means of 3).")
     ] = 1,
@@ -118,19 +104,6 @@ def evaluate(
         float, typer.Option(help="Sampling temperature (the paper's protocol: 1.0).")
     ] = 0.0,
     concurrency: Annotated[int, typer.Option(min=1, max=1024, help="Episodes in flight.")] = 8,
-    ablation: AblationOption = None,
-    view_preset: ViewsOption = "ours",
-    max_renders: Annotated[
-        int,
-        typer.Option(
-            min=0, max=64, help="Render budget K (paper: 3; 2 for GPT-4.1/Gemini on VSI/BLINK)."
-        ),
-    ] = 3,
-    protocol: ProtocolOption = None,
-    max_images: MaxImagesOption = None,
-    tools: ToolsOption = "think3d",
-    max_tool_calls: MaxToolCallsOption = 8,
-    max_tokens: MaxTokensOption = MAX_TURN_TOKENS,
     paper_row: Annotated[
         str | None,
         typer.Option(
@@ -141,12 +114,6 @@ def evaluate(
     ] = None,
     limit: Annotated[int | None, typer.Option(min=0, help="Only the first N samples.")] = None,
     data_dir: Annotated[Path | None, typer.Option(help="Benchmark files.")] = None,
-    backend: BackendOption = None,
-    preset: PresetOption = "small",
-    weights: WeightsOption = None,
-    device: DeviceOption = "auto",
-    api_key: ApiKeyOption = None,
-    timeout: TimeoutOption = 120.0,
     price_in: Annotated[
         float, typer.Option(help="USD per 1M prompt tokens, for the cost estimate.")
     ] = 0.0,
@@ -167,22 +134,7 @@ def evaluate(
         limit=limit,
         data_dir=data_dir,
         paper_row=paper_row,
-        agent=_agent_settings(
-            model,
-            api_key=api_key,
-            timeout=timeout,
-            temperature=temperature,
-            policy=policy,
-            protocol=protocol,
-            max_renders=max_renders,
-            max_images=max_images,
-            max_tokens=max_tokens,
-            view_preset=view_preset,
-            ablation=ablation,
-            tools=tools,
-            max_tool_calls=max_tool_calls,
-            backend=_backend_options(backend, weights, device, preset),
-        ),
+        agent=agent.settings(temperature=temperature),
     )
     with _progress() as progress:
         bar = _SpendingBar(progress, f"{benchmark} · {_model_name(model)}", price_in, price_out)

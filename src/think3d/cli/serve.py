@@ -9,28 +9,13 @@ from typing import Annotated, Literal
 import typer
 
 from think3d.cli._app import (
-    AblationOption,
-    ApiKeyOption,
-    BackendOption,
-    DeviceOption,
-    MaxImagesOption,
-    MaxTokensOption,
-    MaxToolCallsOption,
-    PolicyOption,
-    PresetOption,
-    ProtocolOption,
-    TimeoutOption,
-    ToolsOption,
-    ViewsOption,
-    WeightsOption,
-    _agent_settings,
-    _backend_options,
+    AgentFlags,
     _model_name,
+    agent_flags,
     app,
     console,
 )
 from think3d.errors import Think3DError
-from think3d.limits import MAX_TURN_TOKENS
 
 
 @app.command()
@@ -84,22 +69,10 @@ def mcp(
 
 
 @app.command()
+@agent_flags
 def serve(
+    agent: AgentFlags,
     model: Annotated[str, typer.Option(help="The backend model spec (see README).")],
-    api_key: ApiKeyOption = None,
-    max_renders: Annotated[int, typer.Option(min=0, max=64, help="Render budget K.")] = 3,
-    policy: PolicyOption = "think3d",
-    protocol: ProtocolOption = None,
-    view_preset: ViewsOption = "ours",
-    ablation: AblationOption = None,
-    max_images: MaxImagesOption = None,
-    tools: ToolsOption = "think3d",
-    max_tool_calls: MaxToolCallsOption = 8,
-    max_tokens: MaxTokensOption = MAX_TURN_TOKENS,
-    backend: BackendOption = None,
-    preset: PresetOption = "small",
-    weights: WeightsOption = None,
-    device: DeviceOption = "auto",
     host: Annotated[str, typer.Option(help="Address to bind.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=1, max=65535, help="Port.")] = 8100,
     out: Annotated[Path, typer.Option(help="Folder for the trajectories.")] = Path("runs/serve"),
@@ -120,7 +93,6 @@ def serve(
             "addresses (other services of this machine or network)."
         ),
     ] = False,
-    timeout: TimeoutOption = 120.0,
     reply: Annotated[
         Literal["answer", "full"],
         typer.Option(
@@ -136,23 +108,7 @@ def serve(
     writable_folder(out, "--out")  # every request saves there: refuse now, not per request
     from think3d.serve.chat_endpoint import ServeSettings, build_app, served_name
 
-    agent = build_agent(
-        _agent_settings(
-            model,
-            api_key=api_key,
-            timeout=timeout,
-            policy=policy,
-            protocol=protocol,
-            max_renders=max_renders,
-            max_images=max_images,
-            max_tokens=max_tokens,
-            view_preset=view_preset,
-            ablation=ablation,
-            tools=tools,
-            max_tool_calls=max_tool_calls,
-            backend=_backend_options(backend, weights, device, preset),
-        )
-    )
+    think3d_agent = build_agent(agent.settings())
     settings = ServeSettings(
         name=served_name(model),
         out=out,
@@ -167,4 +123,4 @@ def serve(
         f"Think3D({_model_name(model)}) as {settings.name} on http://{host}:{port}/v1 "
         f"(trajectories in {out})"
     )
-    uvicorn.run(build_app(agent, settings), host=host, port=port, log_level="warning")
+    uvicorn.run(build_app(think3d_agent, settings), host=host, port=port, log_level="warning")
