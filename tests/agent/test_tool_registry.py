@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from think3d.agent.tools import TOOLS, Parameter, ToolContext, ToolError, ToolOutput
-from think3d.agent.tools.base import check_camera, check_names, docstring, json_parameters
+from think3d.agent.tools.base import check_camera, docstring, json_parameters
 from think3d.agent.toolset import ToolBudget, ToolSession, ToolSet
 from think3d.errors import InvalidInputError
 from think3d.synthetic import demo_room
@@ -28,13 +28,11 @@ class HeightTool:
 
     name: str = "camera_height"
     draws_image = False
+    nulls_are_values = False
     fails_on_bad_scene = False
+    args_type = HeightArgs
     description = "How high input camera `camera` stands above camera 1."
     prompt_line = "camera_height(camera, unit): how high a camera stands above camera 1."
-
-    @property
-    def args_type(self) -> type:
-        return HeightArgs
 
     def signature(self) -> tuple[Parameter, ...]:
         return (
@@ -49,9 +47,6 @@ class HeightTool:
         return "call camera_height with camera"
 
     def validate(self, arguments: dict[str, Any], num_cameras: int) -> HeightArgs | ToolError:
-        wrong = check_names(arguments, self.signature(), self.allowed(num_cameras))
-        if wrong is not None:
-            return wrong
         camera = check_camera(arguments["camera"], num_cameras)
         if isinstance(camera, ToolError):
             return camera

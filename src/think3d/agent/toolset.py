@@ -38,9 +38,15 @@ from think3d.agent.tools import (
     refusal,
     validate_arguments,
 )
-from think3d.agent.tools.base import docstring, json_parameters, openai_schema
+from think3d.agent.tools.base import (
+    check_call,
+    docstring,
+    json_parameters,
+    openai_schema,
+    oversized,
+)
 from think3d.errors import InvalidInputError
-from think3d.limits import MAX_ARGUMENT_CHARS, echo
+from think3d.limits import echo
 from think3d.render import RenderOptions
 from think3d.scene import Scene
 
@@ -228,11 +234,9 @@ class ToolSet:
         if self.names == (RENDER_VIEW.name,):  # the paper's set: its messages exactly
             return validate_arguments(raw, num_cameras, name, self.render)
         tools = ", ".join(self.names)
-        if isinstance(raw, str) and len(raw) > MAX_ARGUMENT_CHARS:
-            return ToolError(
-                f"Error: the arguments are {len(raw):,} characters long (at most "
-                f"{MAX_ARGUMENT_CHARS:,}); the tools are {tools}."
-            )
+        too_long = oversized(raw, f"the tools are {tools}")
+        if too_long is not None:
+            return too_long
         if not name:
             return ToolError(
                 'Error: the tool call could not be read; write <tool_call>{"name": "<tool>", '
@@ -244,7 +248,7 @@ class ToolSet:
         arguments = read_arguments(raw, tool.allowed(num_cameras))
         if isinstance(arguments, ToolError):
             return arguments
-        checked: ToolCallArgs | ToolError = tool.validate(arguments, num_cameras)
+        checked: ToolCallArgs | ToolError = check_call(tool, arguments, num_cameras)
         return checked
 
     def execute(

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol
 import numpy as np
 
 from think3d._json import parse_json
-from think3d.limits import echo
+from think3d.limits import MAX_ARGUMENT_CHARS, echo
 
 if TYPE_CHECKING:
     from think3d.agent.tools.points import PointBook
@@ -36,6 +36,7 @@ __all__ = [
     "ToolError",
     "ToolOutput",
     "camera_property",
+    "check_call",
     "check_camera",
     "check_names",
     "check_text",
@@ -43,6 +44,7 @@ __all__ = [
     "docstring",
     "json_parameters",
     "openai_schema",
+    "oversized",
     "read_arguments",
     "refusal",
     "with_final_turn",
@@ -147,6 +149,12 @@ class Tool(Protocol):
         ...
 
     @property
+    def nulls_are_values(self) -> bool:
+        """A ``null`` argument is a value that :meth:`validate` judges (``render_view``'s
+        rule), not an argument left out (every other tool's)."""
+        ...
+
+    @property
     def fails_on_bad_scene(self) -> bool:
         """A checked call fails only when the scene cannot be used (the agent then ends the
         episode with an error); otherwise a failure is the model's (an observation)."""
@@ -177,7 +185,8 @@ class Tool(Protocol):
         ...
 
     def validate(self, arguments: dict[str, Any], num_cameras: int) -> Any:
-        """The checked arguments of a call (its arguments as an object), or the
+        """The checked arguments of a call (its arguments as an object, every required one
+        there and none unknown: :func:`check_call` has checked the names), or the
         :class:`ToolError` that says what is wrong; never raises."""
         ...
 
@@ -246,6 +255,18 @@ def with_final_turn(text: str, render_number: int, budget: int | None) -> str:
     return text + "\n" + render_prompt("final_turn", max_renders=budget)
 
 
+def oversized(raw: object, allowed: str) -> ToolError | None:
+    """The error for arguments longer than :data:`~think3d.limits.MAX_ARGUMENT_CHARS`, or
+    ``None``; checked first: parsing a megabyte of JSON, or echoing it, would cost more than
+    the call."""
+    if isinstance(raw, str) and len(raw) > MAX_ARGUMENT_CHARS:
+        return ToolError(
+            f"Error: the arguments are {len(raw):,} characters long (at most "
+            f"{MAX_ARGUMENT_CHARS:,}); {allowed}."
+        )
+    return None
+
+
 def read_arguments(raw: object, allowed: str) -> dict[str, Any] | ToolError:
     """A call's arguments as an object: ``raw`` itself, or the JSON object a string holds
     (an empty string is how some servers send "no arguments"); ``allowed`` (what a correct
@@ -258,6 +279,16 @@ def read_arguments(raw: object, allowed: str) -> dict[str, Any] | ToolError:
     if not isinstance(arguments, dict):
         return ToolError(f"Error: the arguments must be a JSON object; {allowed}.")
     return arguments
+
+
+def check_call(tool: Tool, arguments: dict[str, Any], num_cameras: int) -> Any:
+    """A call's arguments checked: their names against the tool's signature, then the tool's
+    own :meth:`~Tool.validate`; the checked arguments or the :class:`ToolError`."""
+    allowed = tool.allowed(num_cameras)
+    wrong = check_names(
+        arguments, tool.signature(), allowed, null_is_missing=not tool.nulls_are_values
+    )
+    return wrong if wrong is not None else tool.validate(arguments, num_cameras)
 
 
 def check_names(

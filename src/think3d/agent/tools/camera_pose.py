@@ -12,7 +12,6 @@ from think3d.agent.tools.base import (
     ToolError,
     ToolOutput,
     check_camera,
-    check_names,
 )
 from think3d.spatial import camera_pose
 
@@ -29,7 +28,9 @@ class CameraPoseArgs:
 class CameraPoseTool:
     name: str = "camera_pose"
     draws_image = False
+    nulls_are_values = False
     fails_on_bad_scene = False
+    args_type = CameraPoseArgs
     description = (
         "Where input camera `camera` stands and looks, seen from camera `relative_to`, computed "
         "from the 3D reconstruction: its position in relative_to's frame (right, up, forward), "
@@ -41,10 +42,6 @@ class CameraPoseTool:
         "camera_pose(camera, relative_to): where a camera stands and how it is turned relative "
         "to another (yaw > 0: turned right; pitch > 0: looks more upward)."
     )
-
-    @property
-    def args_type(self) -> type:
-        return CameraPoseArgs
 
     def signature(self) -> tuple[Parameter, ...]:
         return (
@@ -63,9 +60,6 @@ class CameraPoseTool:
         return "call camera_pose with camera and relative_to (camera numbers)"
 
     def validate(self, arguments: dict[str, Any], num_cameras: int) -> CameraPoseArgs | ToolError:
-        wrong = check_names(arguments, self.signature(), self.allowed(num_cameras))
-        if wrong is not None:
-            return wrong
         camera = check_camera(arguments["camera"], num_cameras)
         if isinstance(camera, ToolError):
             return camera

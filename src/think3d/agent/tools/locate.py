@@ -12,7 +12,6 @@ from think3d.agent.tools.base import (
     ToolError,
     ToolOutput,
     check_camera,
-    check_names,
     check_text,
     coerce_number,
 )
@@ -38,7 +37,9 @@ class LocateArgs:
 class LocateTool:
     name: str = "locate"
     draws_image = False
+    nulls_are_values = False
     fails_on_bad_scene = False
+    args_type = LocateArgs
     description = (
         "Point at something in input image `camera` to find it in 3D: give x and y (a pixel), "
         "or box = [x0, y0, x1, y1] around an object, in coordinates from 0 to 1000 of the "
@@ -53,10 +54,6 @@ class LocateTool:
         "0, 0 = top-left) to get a named 3D point P1, P2, ... with its distance and direction "
         "from that camera."
     )
-
-    @property
-    def args_type(self) -> type:
-        return LocateArgs
 
     def signature(self) -> tuple[Parameter, ...]:
         bounds = {"minimum": 0, "maximum": GROUNDING_SCALE}
@@ -100,9 +97,6 @@ class LocateTool:
 
     def validate(self, arguments: dict[str, Any], num_cameras: int) -> LocateArgs | ToolError:
         allowed = self.allowed(num_cameras)
-        wrong = check_names(arguments, self.signature(), allowed)
-        if wrong is not None:
-            return wrong
         camera = check_camera(arguments["camera"], num_cameras)
         if isinstance(camera, ToolError):
             return camera

@@ -13,7 +13,6 @@ from think3d.agent.tools.base import (
     ToolContext,
     ToolError,
     ToolOutput,
-    check_names,
     check_text,
 )
 from think3d.agent.tools.locate import MAX_LABEL_CHARS
@@ -36,7 +35,9 @@ class MeasureArgs:
 class MeasureTool:
     name: str = "measure"
     draws_image = False
+    nulls_are_values = False
     fails_on_bad_scene = False
+    args_type = MeasureArgs
     description = (
         "The distance from a to b and the direction of b as seen from a; each is a located "
         "point ('P1', or its label) or a camera ('camera 2'). With facing (a point or camera): "
@@ -48,10 +49,6 @@ class MeasureTool:
         "or labels, cameras 'camera 2'); with facing, as seen standing at a looking at facing "
         "(angle > 0: to the right), else in camera 1's frame."
     )
-
-    @property
-    def args_type(self) -> type:
-        return MeasureArgs
 
     def signature(self) -> tuple[Parameter, ...]:
         return (
@@ -73,9 +70,6 @@ class MeasureTool:
 
     def validate(self, arguments: dict[str, Any], num_cameras: int) -> MeasureArgs | ToolError:
         allowed = self.allowed(num_cameras)
-        wrong = check_names(arguments, self.signature(), allowed)
-        if wrong is not None:
-            return wrong
         places = {}
         for key in ("a", "b", "facing"):
             if arguments.get(key) is None:

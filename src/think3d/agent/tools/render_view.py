@@ -19,12 +19,13 @@ from think3d.agent.tools.base import (
     ToolContext,
     ToolError,
     ToolOutput,
+    check_call,
     check_camera,
-    check_names,
     coerce_number,
     docstring,
     json_parameters,
     openai_schema,
+    oversized,
     read_arguments,
     with_final_turn,
 )
@@ -37,7 +38,7 @@ from think3d.geometry import (
     make_view,
     scene_anchor,
 )
-from think3d.limits import MAX_ARGUMENT_CHARS, echo
+from think3d.limits import echo
 from think3d.render import RenderOptions, RenderResult, render_view
 from think3d.scene import Camera, Scene
 
@@ -224,6 +225,7 @@ class ToolSpec:
     # ---- the Tool protocol (think3d.agent.tools.base.Tool) ------------------------------
 
     draws_image = True
+    nulls_are_values = True  # {"camera": null} is told what a camera must be
     fails_on_bad_scene = True  # a checked view that cannot be rendered is the scene's fault
     prompt_line = None  # the system prompt has a paragraph of its own: sentences()
 
@@ -271,10 +273,6 @@ class ToolSpec:
         """Check and coerce a call's arguments (an object). Coercions: numeric strings
         (``"45"``, ``"2"``), integral floats for the camera (``2.0``), mode case and
         whitespace."""
-        allowed = self.allowed(num_cameras)
-        wrong = check_names(arguments, self.signature(), allowed, null_is_missing=False)
-        if wrong is not None:
-            return wrong
         camera = check_camera(arguments["camera"], num_cameras) if self.camera_choice else 1
         if isinstance(camera, ToolError):
             return camera
@@ -386,12 +384,9 @@ def validate_arguments(
     """
     spec = spec or RENDER_VIEW
     allowed = spec.allowed(num_cameras)
-    # Size first: parsing a megabyte of JSON, or echoing it, would cost more than the call.
-    if isinstance(raw, str) and len(raw) > MAX_ARGUMENT_CHARS:
-        return ToolError(
-            f"Error: the arguments are {len(raw):,} characters long (at most "
-            f"{MAX_ARGUMENT_CHARS:,}); {allowed}."
-        )
+    too_long = oversized(raw, allowed)
+    if too_long is not None:
+        return too_long
     if not name:  # text protocol: the <tool_call> body itself was not a JSON call
         detail = 'it has no "name"'
         if isinstance(raw, str):
@@ -409,7 +404,8 @@ def validate_arguments(
     arguments = read_arguments(raw, allowed)
     if isinstance(arguments, ToolError):
         return arguments
-    return spec.validate(arguments, num_cameras)
+    checked: RenderArgs | ToolError = check_call(spec, arguments, num_cameras)
+    return checked
 
 
 def render_tool_view(
@@ -431,17 +427,8 @@ def render_tool_view(
     # Table 3 row 1: no input camera is the anchor.
     text = caption(number, args, "default viewpoint" if isinstance(anchor, Camera) else None)
     text = with_final_turn(text, number, budget)
-    result = render_view(
-        scene,
-        anchor,
-        args.mode,
-        args.azimuth,
-        args.elevation,
-        size,
-        view_options=spec.view_options,
-        render_options=render_options,
-    )
-    return result, text
+    view = (scene, anchor, args.mode, args.azimuth, args.elevation, size)
+    return render_view(*view, view_options=spec.view_options, render_options=render_options), text
 
 
 def tool_view_camera(
@@ -450,16 +437,8 @@ def tool_view_camera(
     """The virtual camera a validated call renders from, without rendering it (viewers that
     draw many requested viewpoints)."""
     anchor = _anchor(spec, scene, args)
-    view = make_view(
-        scene,
-        anchor,
-        args.mode,
-        args.azimuth,
-        args.elevation,
-        size,
-        view_options=spec.view_options,
-    )
-    return view.camera
+    view = (scene, anchor, args.mode, args.azimuth, args.elevation, size)
+    return make_view(*view, view_options=spec.view_options).camera
 
 
 def _anchor(spec: ToolSpec, scene: Scene, args: RenderArgs) -> int | Camera:

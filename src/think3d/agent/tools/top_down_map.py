@@ -12,7 +12,6 @@ from think3d.agent.tools.base import (
     ToolContext,
     ToolError,
     ToolOutput,
-    check_names,
     with_final_turn,
 )
 from think3d.spatial import Place, top_down_map
@@ -29,7 +28,9 @@ class MapArgs:
 class TopDownMapTool:
     name: str = "top_down_map"
     draws_image = True
+    nulls_are_values = False
     fails_on_bad_scene = False
+    args_type = MapArgs
     description = (
         "A map of the whole scene seen from straight above, gravity-aligned, turned so that "
         "camera 1 looks towards the top of the image: input cameras as numbered frustums, "
@@ -41,10 +42,6 @@ class TopDownMapTool:
         "points drawn, with a scale bar; an image that counts as one render."
     )
 
-    @property
-    def args_type(self) -> type:
-        return MapArgs
-
     def signature(self) -> tuple[Parameter, ...]:
         return ()
 
@@ -52,8 +49,7 @@ class TopDownMapTool:
         return "call top_down_map with no arguments"
 
     def validate(self, arguments: dict[str, Any], num_cameras: int) -> MapArgs | ToolError:
-        wrong = check_names(arguments, self.signature(), self.allowed(num_cameras))
-        return MapArgs() if wrong is None else wrong
+        return MapArgs()  # no arguments: check_call has refused any
 
     def execute(self, args: MapArgs, context: ToolContext) -> ToolOutput:
         # A map needs room for its labels and scale bar: at least 64 pixels.
