@@ -153,7 +153,9 @@ def system_prompt(
         max_renders=max_renders,
         max_tool_calls=max_tool_calls,
         text_tools=tools is not None and bool(tools.text_tools),
-        map_tool=tools is not None and "top_down_map" in tools.names,
+        # Another tool that draws (the map) shares K with the renders: the prompt says so.
+        map_tool=tools is not None
+        and any(tool.draws_image and tool.name != "render_view" for tool in tools.tools),
         text_protocol=tools is not None and text_protocol,
         # The same schemas the native protocol sends, one per line as Qwen's template writes
         # them (``tool | tojson``, hence ensure_ascii=False), so the text protocol's system
