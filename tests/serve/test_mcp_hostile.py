@@ -211,3 +211,36 @@ def test_an_http_body_over_the_sdks_limit_is_refused_as_it_passes(tmp_path):
             urllib.request.urlopen(request, timeout=30)
     refused.value.close()
     assert refused.value.code == 413
+
+
+def test_an_oversized_body_is_read_to_its_end_after_the_413():
+    """Closing a connection with the body half unread resets it, and the client sees a reset
+    instead of the 413: the rest is read (and dropped) first, within a bound."""
+    import asyncio
+
+    chunks = [{"type": "http.request", "body": b"x" * 1000, "more_body": True} for _ in range(9)]
+    chunks.append({"type": "http.request", "body": b"", "more_body": False})
+    received, sent = [], []
+
+    async def receive():
+        received.append(1)
+        return chunks[len(received) - 1]
+
+    async def send(message):
+        sent.append(message)
+
+    async def never(scope, receive, send):
+        raise AssertionError("the app must not see an oversized body")
+
+    guarded = whole_bodies(never, max_bytes=2500)
+    asyncio.run(guarded({"type": "http", "method": "POST"}, receive, send))
+    assert sent[0]["status"] == 413 and len(received) == len(chunks)
+    received.clear()
+    endless = whole_bodies(never, max_bytes=10)  # a body without end: read within the bound
+
+    async def forever():
+        received.append(1)
+        return {"type": "http.request", "body": b"x" * 10, "more_body": True}
+
+    asyncio.run(endless({"type": "http", "method": "POST"}, forever, send))
+    assert len(received) <= 9

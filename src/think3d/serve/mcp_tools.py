@@ -612,6 +612,7 @@ def whole_bodies(app: Any, max_bytes: int = DEFAULT_MAX_REQUEST_BODY_SIZE) -> An
             size += len(chunk)
             if size > max_bytes:
                 await _plain_response(send, 413, b"the body is too large")
+                await _drain(receive, message, DRAINED_BODY_FACTOR * max_bytes - size)
                 return
             chunks.append(chunk)
             if not message.get("more_body", False):
@@ -629,6 +630,20 @@ def whole_bodies(app: Any, max_bytes: int = DEFAULT_MAX_REQUEST_BODY_SIZE) -> An
         await app(scope, replay, send)
 
     return wrapped
+
+
+DRAINED_BODY_FACTOR = 8
+"""How much of an oversized body is read after its 413 (times the limit); past it, the
+connection is closed as it stands."""
+
+
+async def _drain(receive: Any, message: dict[str, Any], budget: int) -> None:
+    """Read and drop the rest of a request body, at most ``budget`` more bytes."""
+    while message.get("more_body", False) and budget > 0:
+        message = await receive()
+        if message["type"] == "http.disconnect":
+            return
+        budget -= len(message.get("body", b""))
 
 
 async def _plain_response(send: Any, status: int, text: bytes) -> None:
