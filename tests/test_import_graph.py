@@ -20,7 +20,7 @@ LAYERS: list[set[str]] = [
     {"_checks", "_io", "_json", "threads"},
     {"scene", "scene_io", "images", "extractors", "_kernels"},
     {"answers", "geometry", "models", "_aot"},
-    {"render", "_raster", "draw", "synthetic", "recon", "spatial"},
+    {"render", "_raster", "draw", "synthetic", "recon", "spatial", "sandbox"},
     {"agent"},
     {"bench"},
     {"rl", "serve", "viz"},
