@@ -99,7 +99,7 @@ def test_no_connection_to_a_server_of_this_machine(room, sandbox, sandbox_works)
     server.listen(1)
     port = server.getsockname()[1]
     accepted = []
-    server.settimeout(5)
+    server.settimeout(1)
 
     def accept() -> None:
         # Nobody comes in the sandboxed case: the socket is closed under the wait.
