@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from think3d.agent import Think3DAgent
-from think3d.agent.toolset import TOOL_NAMES, ToolSet
+from think3d.agent.toolset import ToolSet
 from think3d.spatial import GROUNDING_SCALE, Place, camera_pose, locate, measure
 
 from ..chat_server import ChatServer, reply
@@ -70,10 +70,10 @@ def test_every_spatial_tool_through_the_loop(room, task, scene_source, tmp_path,
     assert episode.status == "answered" and episode.answer.choice == "B"
     first, second = server.requests
     if protocol == "native":
-        assert [t["function"]["name"] for t in first["tools"]] == list(TOOL_NAMES)
+        assert [t["function"]["name"] for t in first["tools"]] == list(SPATIAL)
     else:
         system = first["messages"][0]["content"]
-        assert all(f'"name": "{name}"' in system for name in TOOL_NAMES)
+        assert all(f'"name": "{name}"' in system for name in SPATIAL)
         assert "tools" not in first
     assert "0 to 1000 of its width and height" in first["messages"][0]["content"]
     observations = [s for s in episode.steps if type(s).__name__ == "ObservationStep"]

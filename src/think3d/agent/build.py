@@ -23,6 +23,7 @@ from think3d.images import ImageInput, load_inputs
 from think3d.limits import MAX_TURN_TOKENS
 from think3d.models.base import ProtocolName
 from think3d.recon.base import BackendOptions, create_backend
+from think3d.sandbox import SandboxName
 from think3d.scene import Scene
 
 __all__ = ["AgentSettings", "ask_question", "build_agent", "build_tool"]
@@ -57,8 +58,13 @@ class AgentSettings:
         backend: how a task's scene is reconstructed when the policy renders; ``None`` when
             every scene is given (``ask --scene``).
         tools: the tool set: ``think3d`` (render_view alone, the paper's), ``spatial`` (with
-            camera_pose, locate, measure and top_down_map) or a comma-separated list.
-        max_tool_calls: the text tools' budget per episode, besides K.
+            camera_pose, locate, measure and top_down_map), ``code`` (with run_python) or a
+            comma-separated list.
+        max_tool_calls: the text tools' budget per episode, besides K (a run_python cell
+            counts once).
+        code_sandbox: where run_python's kernel runs (``bubblewrap``; ``none``: a plain
+            subprocess, for code you trust).
+        cell_timeout: wall-clock seconds per run_python cell.
     """
 
     model: str
@@ -75,6 +81,8 @@ class AgentSettings:
     backend: BackendOptions | None = field(default_factory=BackendOptions)
     tools: str = "think3d"
     max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS
+    code_sandbox: SandboxName = "bubblewrap"
+    cell_timeout: float = 30.0
 
     def __post_init__(self) -> None:
         if not self.model and self.policy != "geometry":
@@ -124,6 +132,8 @@ def build_agent(settings: AgentSettings) -> Think3DAgent:
         tool=build_tool(settings.ablation, settings.view_preset),
         tools=ToolSet.parse(settings.tools).names,
         max_tool_calls=settings.max_tool_calls,
+        code_sandbox=settings.code_sandbox,
+        cell_timeout=settings.cell_timeout,
     )
     # A policy that never renders gets no reconstructor: no-tools and self-refine baselines
     # then run without weights or PyTorch installed.

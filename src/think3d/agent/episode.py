@@ -151,7 +151,8 @@ class ObservationStep:
 
     ``error`` is set for invalid and refused calls (no image); ``render_number`` counts
     successful images (renders and maps) from 1; ``data`` is a spatial tool's JSON object
-    (:mod:`think3d.agent.toolset`), ``None`` for ``render_view``.
+    (:mod:`think3d.agent.toolset`), ``None`` for ``render_view``; ``shown_by`` names the tool
+    whose cell showed the image of a step without a call of its own (``run_python``).
     """
 
     call: ToolCall | None
@@ -162,11 +163,15 @@ class ObservationStep:
     error: str | None = None
     seconds: Mapping[str, float] = field(default_factory=dict)
     data: Mapping[str, Any] | None = None
+    shown_by: str | None = None
 
     @property
     def tool(self) -> str:
-        """The tool called (an injected view is a ``render_view``)."""
-        return "render_view" if self.call is None else self.call.name
+        """The tool called (an injected view is a ``render_view``; an image a ``run_python``
+        cell showed, its ``shown_by``)."""
+        if self.call is None:
+            return self.shown_by or "render_view"
+        return self.call.name
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,6 +307,8 @@ def _step_json(step: Step, image_ref) -> dict[str, Any]:
             "render_number": number,
             "image": None if step.image is None else image_ref(step.image, f"render_{number}"),
             "seconds": dict(step.seconds),
+            # Only where set: the trajectories of every other step stay as they were.
+            **({"shown_by": step.shown_by} if step.shown_by is not None else {}),
         }
     return {"type": "user", "text": step.text}
 

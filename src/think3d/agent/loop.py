@@ -18,6 +18,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
+import numpy as np
+
 from think3d.agent.episode import Episode, ModelStep, ObservationStep, Step, Task, UserStep
 from think3d.agent.prompts import render_prompt
 from think3d.agent.protocols import ProtocolName, build_messages, read_tool_calls, system_prompt
@@ -43,11 +45,12 @@ from think3d.agent.toolset import (
 from think3d.answers import read_answer
 from think3d.errors import InvalidInputError, ModelError, Think3DError
 from think3d.geometry import ViewMode
-from think3d.images import ImageInput, encode_image
+from think3d.images import ImageInput, decode_image, encode_image
 from think3d.limits import MAX_RENDER_SIDE, echo
 from think3d.models.base import ImagePart, Model, ModelReply, ToolCall
 from think3d.recon.base import Reconstructor
 from think3d.render import RenderOptions
+from think3d.sandbox import SANDBOXES, KernelLimits, SandboxName
 from think3d.scene import Scene
 
 __all__ = ["POLICIES", "Policy", "PolicyName", "Think3DAgent"]
@@ -125,7 +128,11 @@ class Think3DAgent:
             and its view preset (``RENDER_VIEW.with_view_preset("paper")``).
         tools: the tools offered (:data:`~think3d.agent.toolset.TOOL_NAMES`): render_view
             alone is the paper's (``ToolSet.parse("spatial").names`` adds the spatial tools).
-        max_tool_calls: the text tools' budget (camera_pose, locate, measure), besides K.
+        max_tool_calls: the text tools' budget (camera_pose, locate, measure, and each
+            run_python cell), besides K.
+        code_sandbox: where run_python's kernel runs: ``"bubblewrap"`` (the sandbox) or
+            ``"none"`` (a plain subprocess, for code you trust; it warns).
+        cell_timeout: wall-clock seconds per run_python cell (past it the kernel restarts).
         render_options: how points are drawn.
         reconstructor: what :meth:`scene_for` reconstructs a task's images with (``None``: the
             caller gives every scene, or the policy never renders).
@@ -143,6 +150,8 @@ class Think3DAgent:
     reconstructor: Reconstructor | None = None
     tools: tuple[ToolName, ...] = ("render_view",)
     max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS
+    code_sandbox: SandboxName = "bubblewrap"
+    cell_timeout: float = 30.0
 
     def __post_init__(self) -> None:
         if self.protocol not in ("native", "text"):
@@ -160,6 +169,17 @@ class Think3DAgent:
                     f"{name}: must be an integer {low} to {high}, got {echo(value)}"
                 )
         ToolSet(self.tools, self.tool)  # an unknown tool name fails here, not mid-run
+        if self.code_sandbox not in SANDBOXES:
+            raise InvalidInputError(
+                f"code_sandbox: {echo(self.code_sandbox)}; use one of {', '.join(SANDBOXES)}"
+            )
+        timeout = self.cell_timeout
+        if (
+            isinstance(timeout, bool)
+            or not isinstance(timeout, int | float)
+            or not (0 < timeout <= 600)
+        ):
+            raise InvalidInputError(f"cell_timeout: must be 0 to 600 seconds, got {echo(timeout)}")
 
     @property
     def toolset(self) -> ToolSet:
@@ -223,6 +243,12 @@ class Think3DAgent:
                 "ablation": self.tool.ablation,
                 "tools": self.toolset.label,
                 "max_tool_calls": self.max_tool_calls,
+                # Which sandbox ran the model's code (only where code can run).
+                **(
+                    {"code_sandbox": self.code_sandbox, "cell_timeout": self.cell_timeout}
+                    if "run_python" in self.tools
+                    else {}
+                ),
             },
         )
         started = time.perf_counter()
@@ -314,7 +340,25 @@ class Think3DAgent:
             budget=ToolBudget(self.max_renders, self.max_tool_calls),
             size=self.render_size,
             render_options=self.render_options,
+            code_sandbox=self.code_sandbox,
+            code_limits=KernelLimits(cell_seconds=self.cell_timeout),
+            input_images=self._input_arrays(episode),
         )
+        try:
+            self._explore_with(episode, scene, session, tools)
+        finally:
+            session.close()  # the episode's kernel, if a cell started one
+
+    def _input_arrays(self, episode: Episode) -> tuple[np.ndarray, ...]:
+        """The input images as arrays, for ``run_python``'s ``scene.cameras[k].image``."""
+        if "run_python" not in self.tools:
+            return ()
+        return tuple(decode_image(image.data, f"image {k}")
+                     for k, image in enumerate(episode.task.images, start=1))  # fmt: skip
+
+    def _explore_with(
+        self, episode: Episode, scene: SceneSource, session: ToolSession, tools: bool
+    ) -> None:
         for _ in range(self._turn_cap()):
             step = self._ask(episode, tools)
             if not step.tool_calls:
@@ -329,6 +373,8 @@ class Think3DAgent:
                     scene=lambda: self._loaded(episode, scene),
                 )
                 episode.add(self._observation(episode, outcome, call))
+                if outcome.output is not None and outcome.output.shown:
+                    self._add_shown(episode, outcome.output, session)
                 refused = refused or outcome.status == "refused"
             if refused:
                 break
@@ -356,6 +402,22 @@ class Think3DAgent:
         if outcome.output is None:
             return ObservationStep(call=call, text=outcome.text, error=outcome.text)
         return self._step(episode, outcome.output, outcome.seconds, outcome.render_number, call)
+
+    def _add_shown(self, episode: Episode, output: ToolOutput, session: ToolSession) -> None:
+        """A cell's shown images, each as a step of its own after the cell's (its caption,
+        then the image, as the model reads an injected view), numbered as renders."""
+        first = session.images - len(output.shown) + 1
+        for number, (image, caption) in enumerate(output.shown, start=first):
+            started = time.perf_counter()
+            part = ImagePart(encode_image(image, "jpeg"))
+            encoded = time.perf_counter() - started
+            episode.add_seconds("encode", encoded)
+            episode.add(
+                ObservationStep(
+                    call=None, text=caption, image=part, render_number=number,
+                    seconds={"encode": encoded}, shown_by=output.tool,
+                )
+            )  # fmt: skip
 
     def _run_tool(
         self,

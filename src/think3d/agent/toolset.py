@@ -19,6 +19,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numpy as np
+
 from think3d.agent.tools import (
     RENDER_SIZE,
     RENDER_VIEW,
@@ -44,10 +46,12 @@ from think3d.agent.tools.base import (
     json_parameters,
     openai_schema,
     oversized,
+    with_final_turn,
 )
 from think3d.errors import InvalidInputError
 from think3d.limits import echo
 from think3d.render import RenderOptions
+from think3d.sandbox import CellResult, Kernel, KernelLimits, SandboxName
 from think3d.scene import Scene
 
 __all__ = [
@@ -74,10 +78,14 @@ IMAGE_TOOLS: frozenset[str] = frozenset(name for name, tool in TOOLS.items() if 
 
 TOOL_SETS: dict[str, tuple[ToolName, ...]] = {
     "think3d": ("render_view",),  # the paper
-    "spatial": TOOL_NAMES,
+    "spatial": ("render_view", "camera_pose", "locate", "measure", "top_down_map"),
+    "code": ("render_view", "run_python"),  # SpatialClaw's style: views and code
 }
-"""Tool sets by name: ``think3d`` is the paper's (render_view alone, every default), ``spatial``
-every tool."""
+"""Tool sets by name: ``think3d`` is the paper's (render_view alone, every default),
+``spatial`` the views and the geometry tools, ``code`` the views and ``run_python``."""
+
+KERNEL_TOOLS: tuple[ToolName, ...] = (*TOOL_SETS["spatial"][1:], "render_view")
+"""The tools a ``run_python`` cell calls as functions (whatever the set offers the model)."""
 
 DEFAULT_MAX_TOOL_CALLS = 8
 """The text tools' own budget per episode (``--max-tool-calls``), besides K for images."""
@@ -119,13 +127,37 @@ class ToolBudget:
 class ToolSession:
     """What the calls of one episode (of one MCP scene id) share: the named points, the
     budget (``None``: no limit, as MCP serves), the images drawn so far (``Render n: …``
-    counts them) and how images are drawn."""
+    counts them), how images are drawn and, for ``run_python``, the episode's kernel (made
+    on the first cell with ``code_sandbox`` and ``code_limits``, over the scene and the input
+    images; :meth:`close` ends it)."""
 
     points: PointBook = field(default_factory=PointBook)
     budget: ToolBudget | None = None
     images: int = 0
     size: int = RENDER_SIZE
     render_options: RenderOptions | None = None
+    code_sandbox: SandboxName = "bubblewrap"
+    code_limits: KernelLimits = field(default_factory=KernelLimits)
+    input_images: tuple[np.ndarray, ...] = ()
+    kernel: Kernel | None = None
+
+    def kernel_for(self, scene: Scene) -> Kernel:
+        """The episode's kernel over ``scene`` (started by its first cell)."""
+        if self.kernel is None:
+            self.kernel = Kernel(
+                scene,
+                self.input_images,
+                sandbox=self.code_sandbox,
+                limits=self.code_limits,
+                tools=KERNEL_TOOLS,
+            )
+        return self.kernel
+
+    def close(self) -> None:
+        """End the episode's kernel, if one was started (the episode is over)."""
+        kernel, self.kernel = self.kernel, None
+        if kernel is not None:
+            kernel.close()
 
 
 @dataclass(frozen=True)
@@ -261,17 +293,20 @@ class ToolSet:
         size: int = RENDER_SIZE,
         render_options: RenderOptions | None = None,
         budget: int | None = None,
+        session: ToolSession | None = None,
     ) -> ToolOutput:
         """Run a validated call on ``scene`` (any registered tool's: the baselines inject
         views and poses of tools the set may not offer). An image tool's caption is ``Render
         n: …`` (``render_number`` = n; the K-th ends with the instruction to answer when
-        ``budget`` = K is given); ``locate`` adds its point to ``points``.
+        ``budget`` = K is given); ``locate`` adds its point to ``points``; ``run_python``
+        runs in ``session``'s kernel.
 
         Raises:
             InvalidInputError: the geometry has no answer (a pixel showing background, a box
                 over too few points, an unknown place): the caller shows it to the model.
         """
-        context = ToolContext(scene, points, render_number, size, render_options, budget)
+        code = _CellHost(self, scene, session) if session is not None else None
+        context = ToolContext(scene, points, render_number, size, render_options, budget, code)
         return self._tool_for(args).execute(args, context)
 
     def call(
@@ -302,7 +337,7 @@ class ToolSet:
             output = self.execute(
                 loaded, checked, session.points, render_number=number, size=session.size,
                 render_options=session.render_options,
-                budget=budget.max_renders if budget is not None else None,
+                budget=budget.max_renders if budget is not None else None, session=session,
             )  # fmt: skip
         except InvalidInputError as exc:
             # The geometry has no answer there (background, an unknown point): the model's.
@@ -324,3 +359,48 @@ class ToolSet:
 
 THINK3D_TOOLS = ToolSet()
 """The paper's tool set: render_view alone."""
+
+
+class _CellHost:
+    """One ``run_python`` cell's host: the session's kernel; the cell's tool calls answered
+    by the tool set (the same validation and execution as a call, on the episode's scene and
+    named points, no budget spent), its ``show`` images spending K."""
+
+    def __init__(self, toolset: ToolSet, scene: Scene, session: ToolSession) -> None:
+        self._tools = ToolSet(KERNEL_TOOLS, toolset.render)
+        self._scene = scene
+        self._session = session
+        self.shown: list[tuple[np.ndarray, str]] = []
+
+    def run_cell(self, code: str) -> CellResult:
+        kernel = self._session.kernel_for(self._scene)
+        return kernel.run(code, self._call, self._show)
+
+    def _call(self, name: str, arguments: dict[str, Any]) -> dict[str, Any]:
+        checked = self._tools.validate(name, arguments, self._scene.num_cameras)
+        if isinstance(checked, ToolError):
+            raise InvalidInputError(checked.message)
+        session = self._session
+        output = self._tools.execute(
+            self._scene, checked, session.points, render_number=session.images + 1,
+            size=session.size, render_options=session.render_options,
+        )  # fmt: skip
+        result = dict(output.data) if output.data is not None else {}
+        if isinstance(output.args, RenderArgs):
+            result = {"view": output.args.to_json()}
+        if output.image is not None:
+            result["image"] = output.image
+        return result
+
+    def _show(self, image: np.ndarray, caption: str) -> str | None:
+        session, budget = self._session, self._session.budget
+        if budget is not None:
+            refused = budget.refusal("render_view")
+            if refused is not None:
+                return refused
+            budget.spend("render_view")
+        session.images += 1
+        text = f"Render {session.images}: shown by run_python" + (f": {caption}" if caption else "")
+        final = budget.max_renders if budget is not None else None
+        self.shown.append((image, with_final_turn(text, session.images, final)))
+        return None

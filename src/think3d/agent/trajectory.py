@@ -161,7 +161,7 @@ def _step(folder: Path, step: Mapping[str, Any]) -> TrajectoryStep:
             arguments=RenderArgs.from_json(step.get("arguments")),
             render_number=number if counted else None,
             image=None if not image else _image(folder, image),
-            tool=_text(call.get("name")) if call else "render_view",
+            tool=_text(call.get("name")) if call else _text(step.get("shown_by") or "render_view"),
             result=result if isinstance(result, dict) and step.get("valid") is True else None,
         )
     return TrajectoryStep("user", _text(step.get("text")))

@@ -126,6 +126,13 @@ def evaluate(
         "backend": settings.agent.backend.name if settings.agent.backend else None,
         "paper_row": settings.paper_row,
         "protocol": agent.protocol,
+        # Which sandbox ran the model's code, where code can run (no key otherwise: the
+        # configs of every other run stay as they were).
+        **(
+            {"code_sandbox": agent.code_sandbox, "cell_timeout": agent.cell_timeout}
+            if "run_python" in agent.tools
+            else {}
+        ),
         "samples": [s.id for s in samples],
     }
     # The results before this call, read once: they give the failures an earlier call left

@@ -134,7 +134,8 @@ ToolsOption = Annotated[
     typer.Option(
         "--tools",
         help="think3d (render_view alone: the paper's), spatial (+ camera_pose, locate, "
-        "measure, top_down_map) or a comma-separated list, e.g. render_view,camera_pose.",
+        "measure, top_down_map), code (+ run_python: the model's code in a sandboxed kernel) "
+        "or a comma-separated list, e.g. render_view,camera_pose.",
     ),
 ]
 MaxToolCallsOption = Annotated[
@@ -179,6 +180,23 @@ AGENT_FLAGS: dict[str, tuple[Any, Any]] = {
     "weights": (WeightsOption, None),
     "device": (DeviceOption, "auto"),
     "timeout": (TimeoutOption, 120.0),
+    "code_sandbox": (
+        Annotated[
+            Literal["bubblewrap", "none"],
+            typer.Option(
+                help="Where run_python's code runs: bubblewrap (the OS sandbox) or none (a "
+                "plain subprocess with your permissions: only for code you trust)."
+            ),
+        ],
+        "bubblewrap",
+    ),
+    "cell_timeout": (
+        Annotated[
+            float,
+            typer.Option(min=0.1, max=600, help="Seconds per run_python cell (then a restart)."),
+        ],
+        30.0,
+    ),
 }
 """The agent's flags of ``ask``, ``eval`` and ``serve``, declared once: name → (typer type,
 default). :func:`agent_flags` adds them to a command as one :class:`AgentFlags`."""
@@ -204,6 +222,8 @@ class AgentFlags:
     weights: Path | None
     device: str
     timeout: float
+    code_sandbox: Literal["bubblewrap", "none"]
+    cell_timeout: float
 
     def settings(self, **extra: Any) -> AgentSettings:
         """The agent these flags describe (``extra``: a command's own settings, such as
@@ -222,6 +242,8 @@ class AgentFlags:
             tools=self.tools,
             max_tool_calls=self.max_tool_calls,
             backend=_backend_options(self.backend, self.weights, self.device, self.preset),
+            code_sandbox=self.code_sandbox,
+            cell_timeout=self.cell_timeout,
             **extra,
         )
 

@@ -87,8 +87,10 @@ class ToolEnvironment:
         return self._budget.renders
 
     def reset(self, **row: Any) -> str | None:
-        """Start an episode on the row's scene (``row["scene"]``: a scene ``.npz`` path)."""
+        """Start an episode on the row's scene (``row["scene"]``: a scene ``.npz`` path); the
+        previous episode's run_python kernel, if any, ends."""
         self._scene_path = str(row["scene"])
+        self._session.close()
         budget = ToolBudget(self._budget.max_renders, self._budget.max_tool_calls)
         self._session = ToolSession(budget=budget, size=self._session.size)
         self.log = []
@@ -113,23 +115,29 @@ class ToolEnvironment:
         entry["valid"] = True
         if output.data is not None:
             entry["result"] = output.data
+        if output.shown:  # a run_python cell's images, each with its caption, then its text
+            entry["shown"] = len(output.shown)
+            parts: list[dict[str, Any]] = []
+            for image, caption in output.shown:
+                parts += [_image_part(image), {"type": "text", "text": caption}]
+            return [*parts, {"type": "text", "text": output.text}]
         if output.image is None:
             return output.text
         entry["render"] = self._budget.renders
         if isinstance(output.args, RenderArgs):
             entry["view"] = output.args.to_json()
-        # The JPEG evaluation sends (agent.loop), decoded: the policy learns on the pixels it
-        # is evaluated on.
-        image = decode_image(encode_image(output.image, "jpeg"))
-        return [
-            {"type": "image", "image": Image.fromarray(image)},
-            {"type": "text", "text": output.text},
-        ]
+        return [_image_part(output.image), {"type": "text", "text": output.text}]
 
     def _loaded(self) -> Scene:
         if self._scene_path is None:
             raise RuntimeError("Think3DEnv.reset(scene=...) must be called before a tool call")
         return _scene(self._scene_path)
+
+
+def _image_part(image: Any) -> dict[str, Any]:
+    # The JPEG evaluation sends (agent.loop), decoded: the policy learns on the pixels it is
+    # evaluated on.
+    return {"type": "image", "image": Image.fromarray(decode_image(encode_image(image, "jpeg")))}
 
 
 def _bounded(value: Any) -> Any:

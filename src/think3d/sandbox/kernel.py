@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import json
+import logging
 import os
 import selectors
 import shutil
@@ -41,6 +42,8 @@ from think3d.sandbox.seccomp import filter_program
 from think3d.scene import Scene
 
 __all__ = ["MAX_FRAME_BYTES", "CellResult", "Kernel", "KernelError"]
+
+logger = logging.getLogger(__name__)
 
 MAX_FRAME_BYTES = 16 * 1024**2
 """The largest message a kernel may send (a 2,048² image and its JSON fit)."""
@@ -118,6 +121,11 @@ class Kernel:
         """
         if self._process is not None:
             return
+        if self.sandbox == "none":
+            logger.warning(
+                "run_python: --code-sandbox none: the model's code runs unsandboxed, with your "
+                "permissions (use it for code you trust)"
+            )
         if self._folder is None:
             self._folder = Path(tempfile.mkdtemp(prefix="think3d-kernel-"))
             _write_scene(self._scene, self._images, self._folder / "scene.npz")

@@ -6,9 +6,12 @@ import base64
 import html
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from think3d._io import atomic_write_text
+from think3d._json import parse_json
 from think3d.agent.trajectory import TrajectoryImage, TrajectoryStep, load_trajectory
 
 __all__ = ["trajectory_html", "write_trajectory_page"]
@@ -23,6 +26,7 @@ img { max-width: 512px; border: 1px solid #ccc; border-radius: 4px; }
 .model { border-color: #3b7ddd; } .observation { border-color: #2a9d58; }
 .user { border-color: #999; } .error { border-color: #d1453b; background: #fff4f3; }
 pre { white-space: pre-wrap; background: #f6f6f6; padding: 8px; border-radius: 4px; }
+pre.code { font-family: ui-monospace, monospace; background: #eef2f7; }
 .answer { font-size: 18px; font-weight: bold; } table { border-collapse: collapse; }
 td, th { border: 1px solid #ddd; padding: 4px 10px; font-size: 13px; text-align: left; }
 """
@@ -100,11 +104,7 @@ def trajectory_html(folder: str | os.PathLike[str]) -> str:
 
 def _step_html(step: TrajectoryStep) -> str:
     if step.kind == "model":
-        calls = "".join(
-            f"<p><b>tool call</b> <code>{_text(call.get('name') or '?')}</code> "
-            f"<code>{_text(call.get('arguments'))}</code></p>"
-            for call in step.tool_calls
-        )
+        calls = "".join(_call_html(call) for call in step.tool_calls)
         latency = "?" if step.latency_s is None else f"{step.latency_s:.2f}"
         return (
             f"<div class='step model'><b>assistant</b> <span class='meta'>{latency} s, "
@@ -119,7 +119,10 @@ def _step_html(step: TrajectoryStep) -> str:
             if step.image is not None
             else f"<pre>{_text(step.text)}</pre>"
         )
-        origin = f"{_text(step.tool)} result" if step.from_call else "injected view"
+        if step.from_call:
+            origin = f"{_text(step.tool)} result"
+        else:
+            origin = "injected view" if step.tool == "render_view" else f"{_text(step.tool)} image"
         data = (
             ""
             if step.result is None
@@ -127,6 +130,21 @@ def _step_html(step: TrajectoryStep) -> str:
         )
         return f"<div class='step {kind}'><b>{origin}</b>{image}{data}</div>"
     return f"<div class='step user'><b>user</b><pre>{_text(step.text)}</pre></div>"
+
+
+def _call_html(call: Mapping[str, Any]) -> str:
+    """A tool call; a ``run_python`` cell's code as code, the rest as its JSON arguments."""
+    name, arguments = call.get("name") or "?", call.get("arguments")
+    code = None
+    if name == "run_python" and isinstance(arguments, str):
+        parsed, problem = parse_json(arguments)
+        if problem is None and isinstance(parsed, dict) and isinstance(parsed.get("code"), str):
+            code = parsed["code"]
+    if code is not None:
+        return (
+            f"<p><b>tool call</b> <code>run_python</code></p><pre class='code'>{_text(code)}</pre>"
+        )
+    return f"<p><b>tool call</b> <code>{_text(name)}</code> <code>{_text(arguments)}</code></p>"
 
 
 def write_trajectory_page(

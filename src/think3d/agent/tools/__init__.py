@@ -1,8 +1,9 @@
 """The tools a model may call, one object and one module each.
 
-``render_view`` (the paper's, :mod:`~think3d.agent.tools.render_view`) and the spatial tools
-that compute geometry from the reconstruction: ``camera_pose``, ``locate``, ``measure`` and
-``top_down_map``. Each is a :class:`~think3d.agent.tools.base.Tool`; :data:`TOOLS` registers
+``render_view`` (the paper's, :mod:`~think3d.agent.tools.render_view`), the spatial tools
+that compute geometry from the reconstruction (``camera_pose``, ``locate``, ``measure`` and
+``top_down_map``) and ``run_python``, the model's code in a sandboxed kernel. Each is a
+:class:`~think3d.agent.tools.base.Tool`; :data:`TOOLS` registers
 them, and :class:`~think3d.agent.toolset.ToolSet` composes them. Adding a tool is one module
 here and one line in :data:`TOOLS` (``docs/architecture.md`` has the recipe).
 """
@@ -37,6 +38,7 @@ from think3d.agent.tools.render_view import (
     tool_view_camera,
     validate_arguments,
 )
+from think3d.agent.tools.run_python import RUN_PYTHON, RunPythonArgs
 from think3d.agent.tools.top_down_map import TOP_DOWN_MAP, MapArgs
 
 __all__ = [
@@ -46,6 +48,7 @@ __all__ = [
     "MEASURE",
     "RENDER_SIZE",
     "RENDER_VIEW",
+    "RUN_PYTHON",
     "TOOLS",
     "TOP_DOWN_MAP",
     "VIEW_PRESETS",
@@ -57,6 +60,7 @@ __all__ = [
     "Parameter",
     "PointBook",
     "RenderArgs",
+    "RunPythonArgs",
     "Tool",
     "ToolContext",
     "ToolError",
@@ -82,6 +86,7 @@ TOOLS: dict[str, Tool] = {
         LOCATE,
         MEASURE,
         TOP_DOWN_MAP,
+        RUN_PYTHON,
     )
 }
 """Every tool by name, in the order a set lists them: the registry. ``render_view`` is the

@@ -26,10 +26,12 @@ from think3d.limits import MAX_ARGUMENT_CHARS, echo
 if TYPE_CHECKING:
     from think3d.agent.tools.points import PointBook
     from think3d.render import RenderOptions
+    from think3d.sandbox import CellResult
     from think3d.scene import Scene
 
 __all__ = [
     "RENDER_SIZE",
+    "CodeHost",
     "Parameter",
     "Tool",
     "ToolContext",
@@ -112,6 +114,17 @@ class ToolContext:
     size: int = RENDER_SIZE
     render_options: RenderOptions | None = None
     final_turn: int | None = None
+    code: CodeHost | None = None
+
+
+class CodeHost(Protocol):
+    """What ``run_python`` runs a cell with (:class:`~think3d.agent.toolset.ToolSession`'s):
+    the episode's kernel, its tool calls answered by the tool set and its ``show`` images
+    spending K; ``shown`` holds this cell's images with their captions."""
+
+    shown: list[tuple[np.ndarray, str]]
+
+    def run_cell(self, code: str) -> CellResult: ...
 
 
 @dataclass(frozen=True)
@@ -125,13 +138,15 @@ class ToolError:
 class ToolOutput:
     """What a tool call gives: ``text`` for the model (a render's caption, a text tool's
     sentence), ``data`` the JSON object a program checks (``None`` for ``render_view``),
-    ``image`` for the image tools, ``args`` the checked arguments."""
+    ``image`` for the image tools, ``args`` the checked arguments; ``shown``, the images a
+    ``run_python`` cell showed, each with its caption (``Render n: …``)."""
 
     tool: str
     text: str
     args: Any
     data: dict[str, Any] | None = None
     image: np.ndarray | None = None
+    shown: tuple[tuple[np.ndarray, str], ...] = ()
 
 
 class Tool(Protocol):
