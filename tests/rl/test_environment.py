@@ -96,3 +96,26 @@ def test_a_spatial_environment_exposes_each_tool_with_the_evaluations_results(ro
     trainer = SimpleNamespace(_env_tools={})
     use_tool_schemas(trainer, config.toolset(), [4])
     assert trainer._env_tools["cameras-4"] == config.toolset().openai_schemas(4)
+
+
+def test_the_code_environment_runs_cells_in_one_kernel_per_rollout(room, tmp_path):
+    import inspect
+
+    from think3d.agent.toolset import ToolSet
+    from think3d.rl.environment import environment_class
+
+    # The escape tests run the sandbox; this one the environment's path, anywhere.
+    cls = environment_class(ToolSet.parse("code"), max_tool_calls=3, code_sandbox="none")
+    assert str(inspect.signature(cls.run_python)).startswith("(self, code: str)")
+    env = cls(max_renders=1, render_size=48)
+    env.reset(scene=str(room.save(tmp_path / "room.npz")))
+    assert env.run_python(code="x = 20\nx * 2") == "40"
+    shown = env.run_python(
+        code="show(render_view(camera=1, mode='global', azimuth=0, elevation=30)['image'], 'v')\nx"
+    )
+    assert shown[0]["type"] == "image" and shown[1]["text"].startswith("Render 1: shown by")
+    assert shown[-1]["text"] == "20" and env.renders == 1
+    assert env.log[-1]["shown"] == 1 and env.log[-1]["result"]["value"] == "20"
+    kernel = env._session.kernel
+    env.reset(scene=str(tmp_path / "room.npz"))
+    assert kernel is not None and kernel._process is None  # the rollout's kernel ended

@@ -28,6 +28,7 @@ from think3d.agent.toolset import (
 )
 from think3d.images import decode_image, encode_image
 from think3d.limits import bounded
+from think3d.sandbox import SandboxName
 from think3d.scene import Scene, load_scene
 
 __all__ = ["Think3DEnv", "ToolEnvironment", "environment_class"]
@@ -53,6 +54,8 @@ class ToolEnvironment:
             ``max_completion_length``).
         tools: the tool set (its render tool: Table 3 row and views), as in evaluation.
         max_tool_calls: the text tools' budget, as in evaluation.
+        code_sandbox: where run_python's kernel runs (one per rollout, ended by the next
+            ``reset``; eight parallel rollouts are eight kernels).
 
     ``log`` holds one entry per call: the tool, the arguments (bounded), ``valid``, and the
     error, or the render number (and ``view`` for render_view), or a spatial tool's JSON
@@ -65,11 +68,14 @@ class ToolEnvironment:
         render_size: int = RENDER_SIZE,
         tools: ToolSet = THINK3D_TOOLS,
         max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS,
+        code_sandbox: SandboxName = "bubblewrap",
     ) -> None:
         self._tools = tools
         self._scene_path: str | None = None
         self._session = ToolSession(
-            budget=ToolBudget(max_renders, max_tool_calls), size=render_size
+            budget=ToolBudget(max_renders, max_tool_calls),
+            size=render_size,
+            code_sandbox=code_sandbox,
         )
         self.log: list[dict[str, Any]] = []
 
@@ -92,7 +98,8 @@ class ToolEnvironment:
         self._scene_path = str(row["scene"])
         self._session.close()
         budget = ToolBudget(self._budget.max_renders, self._budget.max_tool_calls)
-        self._session = ToolSession(budget=budget, size=self._session.size)
+        sandbox = self._session.code_sandbox
+        self._session = ToolSession(budget=budget, size=self._session.size, code_sandbox=sandbox)
         self.log = []
         return None
 
@@ -190,7 +197,9 @@ def tool_method(tool: Tool, qualname: str) -> Callable[..., Observation]:
 
 
 def environment_class(
-    tools: ToolSet, max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS
+    tools: ToolSet,
+    max_tool_calls: int = DEFAULT_MAX_TOOL_CALLS,
+    code_sandbox: SandboxName = "bubblewrap",
 ) -> type[ToolEnvironment]:
     """An environment class whose public tool methods are exactly the tools of ``tools``,
     each with its description as docstring (what TRL shows the model), over the evaluation's
@@ -201,7 +210,9 @@ def environment_class(
     def __init__(
         self: ToolEnvironment, max_renders: int = 3, render_size: int = RENDER_SIZE
     ) -> None:
-        ToolEnvironment.__init__(self, max_renders, render_size, tools, max_tool_calls)
+        ToolEnvironment.__init__(
+            self, max_renders, render_size, tools, max_tool_calls, code_sandbox
+        )
 
     namespace: dict[str, Any] = {"__init__": __init__, "__doc__": ToolEnvironment.__doc__}
     for tool in tools.tools:
