@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import typer
 
@@ -31,26 +31,38 @@ def mcp(
         str | None,
         typer.Option(help="HTTP: require 'Authorization: Bearer TOKEN' (else THINK3D_MCP_TOKEN)."),
     ] = None,
+    code_sandbox: Annotated[
+        Literal["bubblewrap", "none"],
+        typer.Option(
+            help="Where run_python's code runs: bubblewrap (the OS sandbox) or none (a plain "
+            "subprocess with your permissions: only for code you trust)."
+        ),
+    ] = "bubblewrap",
 ) -> None:
     """Serve the 3D toolkit (reconstruct, render_view, ...) to MCP clients (Claude, Cursor, ...)."""
-    from think3d.serve.mcp_tools import (
-        SceneStore,
-        bearer_guard,
-        build_mcp_server,
-        default_roots,
-        run_stdio,
-        whole_bodies,
-    )
+    from think3d.serve.mcp_tools import SceneStore, build_mcp_server, default_roots, run_stdio
     from think3d.threads import current_threads
 
-    store = SceneStore(roots=default_roots(root), threads=current_threads())
+    store = SceneStore(
+        roots=default_roots(root), threads=current_threads(), code_sandbox=code_sandbox
+    )
     server = build_mcp_server(store)
-    if not http:
-        import anyio
+    try:
+        if not http:
+            import anyio
 
-        anyio.run(run_stdio, server)
-        return
+            anyio.run(run_stdio, server)
+            return
+        _serve_http(server, store, host, port, token)
+    finally:
+        store.close_kernels()  # run_python's kernels end with the server
+
+
+def _serve_http(server: Any, store: Any, host: str, port: int, token: str | None) -> None:
+    """``think3d mcp --http``: streamable HTTP, whole bodies first, a bearer guard."""
     import uvicorn
+
+    from think3d.serve.mcp_tools import bearer_guard, whole_bodies
 
     secret = token or os.environ.get("THINK3D_MCP_TOKEN")
     from think3d._checks import is_loopback

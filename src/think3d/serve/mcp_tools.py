@@ -25,7 +25,9 @@ import hashlib
 import hmac
 import inspect
 import os
+import secrets
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +49,7 @@ from think3d.images import decode_image, encode_image, sample_video_frames
 from think3d.limits import MAX_REQUEST_IMAGES, MAX_REQUEST_PIXELS, echo
 from think3d.recon.base import STAGES, BackendOptions, BackendPool, default_backend
 from think3d.recon.cache import SceneCache
+from think3d.sandbox import SandboxName
 from think3d.scene import Scene, load_scene
 
 try:
@@ -71,8 +74,26 @@ __all__ = [
 
 SPATIAL_TOOLS = ToolSet(TOOL_SETS["spatial"])
 """What MCP serves: every tool, each taking the ``scene_id`` as ``render_view`` does."""
+CODE_TOOLS = ToolSet(TOOL_SETS["code"])
+"""``run_python``'s set (its kernel's own tools are every spatial tool and render_view)."""
+
+MAX_KERNELS = 8
+"""Kernels a server keeps at once (each is a process and its scene)."""
+KERNEL_IDLE_SECONDS = 600.0
+"""A kernel unused this long ends (its id then starts nothing: a new call starts a new one)."""
 
 _SCENE_ID = " scene_id: from reconstruct or open_scene."
+
+
+@dataclass
+class KernelEntry:
+    """One run_python kernel of an MCP server: its scene, its session (kernel and named
+    points), a lock (one cell at a time) and when it was last used."""
+
+    scene_id: str
+    session: ToolSession
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    used: float = field(default_factory=time.monotonic)
 
 
 @dataclass
@@ -99,7 +120,49 @@ class SceneStore:
     # Held while an agent tool runs (named points and images are numbered in call order);
     # apart from _lock, which the event loop takes, so that a running tool never stalls it.
     tool_lock: threading.Lock = field(default_factory=threading.Lock)
+    code_sandbox: SandboxName = "bubblewrap"
+    # run_python's kernels by id: an unguessable id is the capability to use one, so a kernel
+    # is private to the client that made it, with or without MCP protocol sessions.
+    kernels: dict[str, KernelEntry] = field(default_factory=dict)
     _limiter: Any = None
+
+    def kernel(self, kernel_id: Any, scene_id: str, scene: Scene) -> tuple[str, KernelEntry]:
+        """The kernel ``kernel_id`` names (of ``scene_id``), or a new one when it is ``None``.
+
+        Raises:
+            InvalidInputError: an unknown or ended id, another scene's kernel, or
+                :data:`MAX_KERNELS` in use.
+        """
+        with self._lock:
+            now = time.monotonic()
+            for key in [k for k, e in self.kernels.items() if now - e.used > KERNEL_IDLE_SECONDS]:
+                self.kernels.pop(key).session.close()
+            if kernel_id is None:
+                if len(self.kernels) >= MAX_KERNELS:
+                    raise InvalidInputError(
+                        f"kernel: {MAX_KERNELS} kernels are in use; pass the id of one of yours "
+                        f"(an idle one ends after {KERNEL_IDLE_SECONDS:g} s)"
+                    )
+                kernel_id = secrets.token_hex(16)
+                session = ToolSession(code_sandbox=self.code_sandbox)
+                self.kernels[kernel_id] = KernelEntry(scene_id, session)
+            entry = self.kernels.get(kernel_id) if isinstance(kernel_id, str) else None
+            if entry is None:
+                raise InvalidInputError(
+                    "kernel: not a kernel of this server (it ended, or was never made); omit "
+                    "kernel to start a new one"
+                )
+            if entry.scene_id != scene_id:
+                raise InvalidInputError("kernel: this kernel belongs to another scene_id")
+            entry.used = now
+            return kernel_id, entry
+
+    def close_kernels(self) -> None:
+        """End every kernel (the server stops)."""
+        with self._lock:
+            entries, self.kernels = list(self.kernels.values()), {}
+        for entry in entries:
+            entry.session.close()
 
     async def run(self, work: Any) -> Any:
         """``work()`` in a worker thread, at most :attr:`workers` at once."""
@@ -209,6 +272,13 @@ class _Think3DServer(MCPServer):
         for tool in tools:
             if tool.name in SPATIAL_TOOLS.names:
                 tool.input_schema = agent_tool_schema(tool.name)
+            elif tool.name == "run_python":
+                tool.input_schema = agent_tool_schema(tool.name, CODE_TOOLS)
+                tool.input_schema["properties"]["kernel"] = {
+                    "type": "string",
+                    "description": "The kernel id an earlier call returned (its variables "
+                    "persist); omit to start a new kernel.",
+                }
         return tools
 
     async def call_tool(self, name: str, arguments: dict[str, Any], context: Any = None) -> Any:
@@ -220,10 +290,10 @@ class _Think3DServer(MCPServer):
             return _error_result(_one_line(exc))
 
 
-def agent_tool_schema(name: ToolName) -> dict[str, Any]:
+def agent_tool_schema(name: ToolName, tools: ToolSet = SPATIAL_TOOLS) -> dict[str, Any]:
     """An agent tool's MCP input schema: the agent's argument schema for any scene (the
     camera bound is the scene's: see scene_info) with the ``scene_id`` first."""
-    schema = SPATIAL_TOOLS.parameters(name, None)
+    schema = tools.parameters(name, None)
     return {
         **schema,
         "properties": {
@@ -363,6 +433,42 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         server.tool(name=tool.name, description=tool.description + _SCENE_ID)(
             mcp_function(tool, agent_tool)
         )
+
+    @server.tool(
+        description=CODE_TOOLS.description("run_python")
+        + _SCENE_ID
+        + " The result's structured content names the kernel; pass it back as kernel to go on "
+        "in the same kernel."
+    )
+    async def run_python(
+        scene_id: Any = None, code: Any = None, kernel: Any = None
+    ) -> CallToolResult:
+        if not isinstance(scene_id, str):
+            raise MCPToolError("Error: scene_id must be the text reconstruct or open_scene gave")
+        scene = await run_tool(lambda: store.get(scene_id))
+        kernel_id, entry = await run_tool(lambda: store.kernel(kernel, scene_id, scene))
+
+        def work() -> tuple[Any, list[tuple[bytes, str]]]:
+            with entry.lock:  # one cell at a time per kernel; other tools go on meanwhile
+                outcome = CODE_TOOLS.call(
+                    "run_python", {"code": code}, entry.session,
+                    num_cameras=scene.num_cameras, scene=scene,
+                )  # fmt: skip
+            shown = outcome.output.shown if outcome.output is not None else ()
+            return outcome, [(encode_image(image, "png"), caption) for image, caption in shown]
+
+        outcome, shown = await store.run(work)
+        if outcome.output is None:
+            raise MCPToolError(outcome.text)
+        content: list[Any] = [TextContent(type="text", text=outcome.text)]
+        for png, caption in shown:
+            encoded = base64.b64encode(png).decode()
+            content += [
+                ImageContent(type="image", data=encoded, mime_type="image/png"),
+                TextContent(type="text", text=caption),
+            ]
+        data = {"kernel": kernel_id, **(outcome.output.data or {})}
+        return CallToolResult(content=content, structured_content=data)
 
     @server.tool()
     async def scene_info(scene_id: str) -> dict[str, Any]:
