@@ -17,6 +17,7 @@ only draws, and imports neither the benchmarks nor the reconstruction.
 
 from __future__ import annotations
 
+import html
 import json
 import threading
 import time
@@ -101,6 +102,19 @@ _POSE_COLOR = (250, 180, 0)
 # Links and images need brackets, code spans backticks; emphasis is only formatting.
 _MARKDOWN_SPECIAL = frozenset("\\`[]")
 _HTML_SPECIAL = {"<": "&lt;", ">": "&gt;", "&": "&amp;", '"': "&quot;", "'": "&#39;"}
+
+
+def _call_line(name: str, arguments: str) -> str:
+    """A tool call in the panel; a run_python cell's code as code (an HTML ``<pre>`` block:
+    markdown leaves it alone, and every character of the code is an HTML entity or itself)."""
+    if name == "run_python":
+        from think3d._json import parse_json
+
+        parsed, problem = parse_json(arguments)
+        if problem is None and isinstance(parsed, dict) and isinstance(parsed.get("code"), str):
+            code = html.escape(parsed["code"][:2000], quote=True)
+            return f"\n  → run_python:\n\n<pre><code>{code}</code></pre>\n"
+    return f"\n  → {plain(name)}({plain(arguments[:200])})"
 
 
 def plain(text: object) -> str:
@@ -366,9 +380,7 @@ class ToolPanel:
         from think3d.images import decode_image
 
         if isinstance(step, ModelStep):
-            calls = "".join(
-                f"\n  → {plain(c.name)}({plain(c.arguments[:200])})" for c in step.tool_calls
-            )
+            calls = "".join(_call_line(c.name, c.arguments) for c in step.tool_calls)
             self.lines.append(f"**model**: {plain(step.reply.text[:600])}{calls}")
         elif isinstance(step, ObservationStep):
             self.lines.append(f"*{plain(step.tool)}*: {plain(step.text[:400])}")
