@@ -23,7 +23,7 @@ from think3d.images import ImageInput, load_inputs
 from think3d.limits import MAX_TURN_TOKENS
 from think3d.models.base import ProtocolName
 from think3d.recon.base import BackendOptions, create_backend
-from think3d.sandbox import SandboxName
+from think3d.sandbox import SandboxName, check_sandbox
 from think3d.scene import Scene
 
 __all__ = ["AgentSettings", "ask_question", "build_agent", "build_tool"]
@@ -135,6 +135,9 @@ def build_agent(settings: AgentSettings) -> Think3DAgent:
         code_sandbox=settings.code_sandbox,
         cell_timeout=settings.cell_timeout,
     )
+    if "run_python" in agent.tools and agent.uses_tools:
+        # Where no sandbox can start, the code tool is refused now, saying why.
+        check_sandbox(settings.code_sandbox)
     # A policy that never renders gets no reconstructor: no-tools and self-refine baselines
     # then run without weights or PyTorch installed.
     if agent.needs_scene and settings.backend is not None:

@@ -51,7 +51,7 @@ from think3d.agent.tools.base import (
 from think3d.errors import InvalidInputError
 from think3d.limits import echo
 from think3d.render import RenderOptions
-from think3d.sandbox import CellResult, Kernel, KernelLimits, SandboxName
+from think3d.sandbox import CellResult, Kernel, KernelError, KernelLimits, SandboxName
 from think3d.scene import Scene
 
 __all__ = [
@@ -342,6 +342,8 @@ class ToolSet:
         except InvalidInputError as exc:
             # The geometry has no answer there (background, an unknown point): the model's.
             return CallOutcome(name, "failed", f"Error: {exc}", failure=exc)
+        except KernelError as exc:  # run_python's sandbox did not start: said, not a crash
+            return CallOutcome(name, "failed", f"Error: {exc}")
         seconds = time.perf_counter() - started
         if budget is not None:
             budget.spend(name)

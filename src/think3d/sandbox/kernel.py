@@ -41,7 +41,7 @@ from think3d.sandbox.bubblewrap import (
 from think3d.sandbox.seccomp import filter_program
 from think3d.scene import Scene
 
-__all__ = ["MAX_FRAME_BYTES", "CellResult", "Kernel", "KernelError"]
+__all__ = ["MAX_FRAME_BYTES", "CellResult", "Kernel", "KernelError", "check_sandbox"]
 
 logger = logging.getLogger(__name__)
 
@@ -340,6 +340,21 @@ class Kernel:
         if self._cgroup is not None:
             self._cgroup.remove()
             self._cgroup = None
+
+
+def check_sandbox(sandbox: SandboxName) -> None:
+    """Start and stop a kernel over a one-point scene: where ``sandbox`` cannot run here, the
+    :class:`KernelError` says why now (``run_python`` is refused at start, not mid-episode)."""
+    from think3d.scene import Camera
+
+    camera = Camera(K=np.diag([10.0, 10.0, 1.0]), R=np.eye(3), t=np.zeros(3), width=8, height=8)
+    scene = Scene(
+        points=np.array([[0.0, 0.0, 1.0]], np.float32),
+        colors=np.zeros((1, 3), np.uint8),
+        cameras=(camera,),
+    )
+    with Kernel(scene, sandbox=sandbox, limits=KernelLimits(cell_seconds=10)) as kernel:
+        kernel.start()
 
 
 class _KernelGone(Exception):
