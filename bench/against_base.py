@@ -1,6 +1,7 @@
 """The hot paths of this tree against an earlier commit's, measured in the same run.
 
-Run: ``.venv/bin/python bench/against_base.py --base REV [--rounds 3]``. The earlier commit is
+Run: ``.venv/bin/python bench/against_base.py [--base REV] [--rounds 3]`` (default: this tree
+against HEAD, i.e. the uncommitted change). The earlier commit is
 checked out into a temporary git worktree; each round times both trees in fresh processes, one
 after the other (base, then this tree), so that both see the same machine load. Cases:
 
@@ -130,7 +131,9 @@ def measure(source: Path, kernels: Path, code: str) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--base", required=True, help="The commit to compare with.")
+    parser.add_argument(
+        "--base", default="HEAD", help="The commit to compare with (default: HEAD, the last one)."
+    )
     parser.add_argument("--rounds", type=int, default=3)
     arguments = parser.parse_args()
     with tempfile.TemporaryDirectory() as temporary:
