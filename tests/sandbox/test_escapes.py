@@ -273,3 +273,22 @@ import os
     assert not any("KEY" in name or "TOKEN" in name or "PROXY" in name for name in environment)
     assert uid == 1000 and len(processes) <= 3  # bwrap's init, the kernel, and this listing's
     assert home == "/think3d-work" and not has_home and scene == ["scene.npz"]
+
+
+def test_no_environment_inside_holds_a_key_of_think3ds(room, sandbox_works, monkeypatch):
+    """think3d's own environment holds the key; bubblewrap is started without it, and every
+    /proc/<pid>/environ the kernel can read (its own, bwrap's) is searched for it."""
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-SECRET-PARENT-0451")
+    code = """
+import os
+found = []
+for pid in [p for p in os.listdir("/proc") if p.isdigit()]:
+    try:
+        found.append(open(f"/proc/{pid}/environ", "rb").read())
+    except OSError:
+        pass
+(len(found), any(b"SECRET" in block for block in found))
+"""
+    with Kernel(room, sandbox=SANDBOXED) as kernel:
+        count, leaked = eval(kernel.run(code).value)  # noqa: S307
+    assert count >= 1 and not leaked
