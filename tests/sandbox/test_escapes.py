@@ -290,5 +290,5 @@ for pid in [p for p in os.listdir("/proc") if p.isdigit()]:
 (len(found), any(b"SECRET" in block for block in found))
 """
     with Kernel(room, sandbox=SANDBOXED) as kernel:
-        count, leaked = eval(kernel.run(code).value)  # noqa: S307
+        count, leaked = eval(kernel.run(code).value)
     assert count >= 1 and not leaked
