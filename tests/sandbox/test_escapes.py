@@ -292,3 +292,18 @@ for pid in [p for p in os.listdir("/proc") if p.isdigit()]:
     with Kernel(room, sandbox=SANDBOXED) as kernel:
         count, leaked = eval(kernel.run(code).value)
     assert count >= 1 and not leaked
+
+
+def test_the_kernel_has_no_privileges_and_its_filter_is_on(room, sandbox_works):
+    code = """
+fields = dict(line.split(":", 1) for line in open("/proc/self/status").read().splitlines())
+{key: fields[key].strip() for key in ("NoNewPrivs", "Seccomp", "CapEff", "CapPrm")}
+"""
+    with Kernel(room, sandbox=SANDBOXED) as kernel:
+        status = eval(kernel.run(code).value)
+    assert status == {
+        "NoNewPrivs": "1",
+        "Seccomp": "2",  # a filter
+        "CapEff": "0000000000000000",
+        "CapPrm": "0000000000000000",
+    }
