@@ -36,6 +36,7 @@ MODULES = [
     "think3d.bench",
     "think3d.bench.scoring",
     "think3d.bench.benchmarks",
+    "think3d.sandbox",
     "think3d.rl",
     "think3d.rl.rewards",
 ]
