@@ -332,3 +332,39 @@ def test_a_client_that_disconnects_mid_body_is_no_traceback_and_others_go_on(
     assert completion.choices[0].message.content == "B"
     logged = caplog.text + capfd.readouterr().err  # uvicorn's own loggers write to stderr
     assert "Traceback" not in logged and "ClientDisconnect" not in logged
+
+
+def test_serve_runs_code_cells_in_a_kernel_per_episode(room, room_images, tmp_path, monkeypatch):
+    """`think3d serve --tools code`: each request's episode has its own kernel (here the plain
+    subprocess: the sandbox has its own tests), ended with the episode."""
+    from .conftest import RoomBackend
+
+    monkeypatch.setenv("THINK3D_CACHE_DIR", str(tmp_path / "cache"))
+
+    def code_responder(body):
+        if not any(m["role"] == "tool" for m in body["messages"]):
+            code = "n = len(scene.points)\nprint('points', n)"
+            return reply("", [{"name": "run_python", "arguments": {"code": code}}])
+        return reply("<answer>B</answer>")
+
+    with ChatServer(responder=code_responder) as backend:
+        agent = Think3DAgent(
+            make_model(backend, attempts=2),
+            reconstructor=RoomBackend(room),
+            tools=("render_view", "run_python"),
+            code_sandbox="none",
+        )
+        settings = ServeSettings(name="think3d/scripted", out=tmp_path / "runs")
+        with running(build_app(agent, settings)) as url:
+            client = client_for(url)
+            answers = [
+                client.chat.completions.create(
+                    model="think3d/scripted", messages=request_messages(room_images)
+                )
+                .choices[0]
+                .message.content
+                for _ in range(2)
+            ]
+        told = [m for r in backend.requests for m in r["messages"] if m["role"] == "tool"]
+    assert answers == ["B", "B"]
+    assert [m["content"] for m in told] == [f"points {room.num_points}"] * 2
