@@ -61,7 +61,7 @@ def test_tools_schemas_renders_and_errors_in_process(folder: Path, tmp_path: Pat
     tools, opened, rendered, bad_camera, outside, unknown, listed = asyncio.run(session())
     assert set(tools) == {
         "reconstruct", "open_scene", "render_view", "scene_info", "list_scenes",
-        "camera_pose", "locate", "measure", "top_down_map",
+        "camera_pose", "locate", "measure", "top_down_map", "run_python",
     }  # fmt: skip
     schema = tools["render_view"].input_schema
     assert schema["properties"]["camera"]["type"] == "integer"
