@@ -174,6 +174,12 @@ def kernel_command(
         "--hostname", "think3d-kernel",
         "--uid", "1000",
         "--gid", "1000",
+        # The tmpfs first: a bind below (an interpreter under /tmp, as in a CI checkout)
+        # then lands on top of it instead of being hidden by it.
+        "--proc", "/proc",
+        "--dev", "/dev",
+        "--size", str(limits.tmpfs_bytes), "--tmpfs", "/tmp",
+        "--size", str(limits.tmpfs_bytes), "--tmpfs", WORK,
         "--ro-bind", "/usr", "/usr",
     ]  # fmt: skip
     for link in ("lib", "lib64", "bin", "sbin"):
@@ -187,10 +193,6 @@ def kernel_command(
     for prefix in _interpreter_folders():
         command += ["--ro-bind", prefix, prefix]
     command += [
-        "--proc", "/proc",
-        "--dev", "/dev",
-        "--size", str(limits.tmpfs_bytes), "--tmpfs", "/tmp",
-        "--size", str(limits.tmpfs_bytes), "--tmpfs", WORK,
         "--chdir", WORK,
         "--ro-bind", str(scene_folder), "/scene",
         "--ro-bind", str(KERNEL_SCRIPT), "/kernel/main.py",

@@ -187,7 +187,10 @@ class Kernel:
         self._requests, self._replies = requests_write, replies_read
         os.set_blocking(self._replies, False)
         self._buffer = b""
-        ready = self._receive(time.monotonic() + START_SECONDS)
+        try:
+            ready = self._receive(time.monotonic() + START_SECONDS)
+        except _KernelGone:
+            ready = None
         if ready != {"ready": True}:
             detail = self._stderr_tail()
             self.stop()
