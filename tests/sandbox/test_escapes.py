@@ -224,6 +224,8 @@ children
         assert result.error is None and int(result.value) < 32
         assert subprocess.run(["true"]).returncode == 0  # the host still makes processes
         assert kernel.run("'next'").value == "'next'"
+        cgroup = kernel._cgroup  # as root, the pids cgroup holding the count
+    assert cgroup is None or not cgroup.folder.exists()  # removed with the kernel
 
 
 def test_memory_time_and_output_limits_end_a_cell_not_the_episode(room, sandbox_works):

@@ -117,3 +117,10 @@ def test_shown_images_come_back_and_can_be_refused(room):
         assert "budget of 1 is used up" in cell.output
         wrong = kernel.run("show(np.zeros((8, 12), np.float32))", on_show=on_show)
         assert "H x W x 3 uint8" in wrong.error
+
+
+def test_an_image_too_large_to_show_is_the_codes_error_not_the_kernels_end(room):
+    with Kernel(room, sandbox="none") as kernel:
+        big = kernel.run("show(np.zeros((4096, 4096, 3), np.uint8))", on_show=lambda i, c: None)
+        assert "1 to 2048 pixels a side" in big.error and not big.restarted
+        assert kernel.run("'alive'").value == "'alive'"

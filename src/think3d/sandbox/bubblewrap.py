@@ -19,6 +19,7 @@ import contextlib
 import os
 import shutil
 import sys
+import time
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -109,11 +110,21 @@ class PidsCgroup:
     folder: Path
     created: list[Path] = field(default_factory=list)
 
-    def remove(self) -> None:
+    def remove(self, wait_seconds: float = 2.0) -> None:
+        """Remove the cgroup once its processes are gone: they leave it a moment after the
+        kill (a PID namespace's processes die after its init), so this waits for that."""
+        deadline = time.monotonic() + wait_seconds
         for folder in reversed(self.created):
-            # Still populated for a moment after a kill: left for the system then.
-            with contextlib.suppress(OSError):
-                folder.rmdir()
+            while True:
+                try:
+                    folder.rmdir()
+                    break
+                except FileNotFoundError:
+                    break
+                except OSError:  # still populated: its processes are exiting
+                    if time.monotonic() > deadline:
+                        break  # left for the next kernel's sweep (_remove_stale)
+                    time.sleep(0.01)
 
 
 def pids_cgroup(processes: int) -> PidsCgroup | None:
@@ -131,6 +142,7 @@ def pids_cgroup(processes: int) -> PidsCgroup | None:
             continue
         if not (parent / "cgroup.procs").is_file():
             continue
+        _remove_stale(parent)
         folder = parent / name
         try:
             folder.mkdir()
@@ -144,6 +156,20 @@ def pids_cgroup(processes: int) -> PidsCgroup | None:
             continue
         return made
     return None
+
+
+_CGROUP_PREFIX = "think3d-kernel-"
+_STALE_SECONDS = 60.0
+
+
+def _remove_stale(parent: Path) -> None:
+    """Remove the empty kernel cgroups of earlier kernels (a killed think3d leaves its own):
+    only those older than a minute, so that one a starting kernel is about to join stays."""
+    now = time.time()
+    for folder in parent.glob(f"{_CGROUP_PREFIX}*"):
+        with contextlib.suppress(OSError):  # populated (a running kernel), or gone already
+            if now - folder.stat().st_mtime > _STALE_SECONDS:
+                folder.rmdir()
 
 
 def kernel_command(

@@ -45,8 +45,10 @@ __all__ = ["MAX_FRAME_BYTES", "CellResult", "Kernel", "KernelError", "check_sand
 
 logger = logging.getLogger(__name__)
 
-MAX_FRAME_BYTES = 16 * 1024**2
-"""The largest message a kernel may send (a 2,048² image and its JSON fit)."""
+MAX_FRAME_BYTES = 24 * 1024**2
+"""The largest message a kernel may send (a shown 2,048² image, base64, and its JSON fit)."""
+MAX_SHOWN_SIDE = 2048
+"""The longest side of an image a cell may show."""
 START_SECONDS = 30.0
 
 ToolCall = Callable[[str, dict[str, Any]], dict[str, Any]]
@@ -416,7 +418,7 @@ def _decode_image(value: Any) -> np.ndarray | None:
         value.get("dtype") != "uint8"
         or not isinstance(shape, list)
         or len(shape) != 3
-        or not all(isinstance(n, int) and 0 < n <= 4096 for n in shape)
+        or not all(isinstance(n, int) and 0 < n <= MAX_SHOWN_SIDE for n in shape[:2])
         or shape[2] != 3
         or not isinstance(data, str)
     ):
@@ -449,7 +451,10 @@ def _answer_show(
     image = _decode_image(message.get("show"))
     caption = message.get("caption")
     if image is None or not isinstance(caption, str):
-        return {"error": "show() takes an H x W x 3 uint8 image of at most 4096 pixels a side"}
+        return {
+            "error": f"show() takes an H x W x 3 uint8 image of at most {MAX_SHOWN_SIDE} pixels "
+            "a side"
+        }
     caption = caption[:200]
     refused = on_show(image, caption) if on_show is not None else None
     if refused is not None:

@@ -25,6 +25,7 @@ import types
 
 REQUESTS, REPLIES = -1, -1  # set from the settings by main()
 OUTPUT_CHARS = 4000  # printed text plus the last expression's repr, per cell
+MAX_SHOWN_SIDE = 2048  # think3d's own bound (kernel.py), said before anything is sent
 CELL_FILE = "<cell>"
 
 
@@ -113,6 +114,8 @@ def show(image, caption=""):
     array = np.asarray(image)
     if array.dtype != np.uint8 or array.ndim != 3 or array.shape[2] != 3:
         raise ValueError("show() takes an H x W x 3 uint8 array")
+    if max(array.shape[:2]) > MAX_SHOWN_SIDE or min(array.shape[:2]) < 1:
+        raise ValueError(f"show() takes images of 1 to {MAX_SHOWN_SIDE} pixels a side")
     send({"show": encode_array(array), "caption": str(caption)})
     reply = receive()
     if "error" in reply:
