@@ -37,7 +37,7 @@ from typing import Literal, get_args
 
 from think3d._tags import tag_bodies
 from think3d.errors import InvalidInputError
-from think3d.extractors import blink_extract, blink_relaxed, mindcube_extract, vsi_extract
+from think3d.extractors import OFFICIAL_EXTRACTORS, blink_extract, blink_relaxed
 from think3d.limits import echo
 
 __all__ = [
@@ -99,10 +99,10 @@ class OfficialReader:
 
 
 OFFICIAL_READERS: dict[str, OfficialReader] = {
-    "mindcube": OfficialReader(mindcube_extract),
-    "blink": OfficialReader(blink_extract, blink_relaxed, "lenient_blink", True),
-    "vsibench": OfficialReader(vsi_extract),
+    name: OfficialReader(extract) for name, extract in OFFICIAL_EXTRACTORS.items()
 }
+# BLINK's official code asks GPT-3.5 what its rule cannot read: our relaxed reader stands in.
+OFFICIAL_READERS["blink"] = OfficialReader(blink_extract, blink_relaxed, "lenient_blink", True)
 """Every benchmark's reader by name: the built-in ones, and those :func:`register_reader` adds
 (the benchmark registry, :mod:`think3d.bench.benchmarks`, registers each record's)."""
 

@@ -51,7 +51,7 @@ from think3d.agent.tools.base import (
 from think3d.errors import InvalidInputError
 from think3d.limits import echo
 from think3d.render import RenderOptions
-from think3d.sandbox import CellResult, Kernel, KernelError, KernelLimits, SandboxName
+from think3d.sandbox import CellResult, Kernel, KernelLimits, SandboxName
 from think3d.scene import Scene
 
 __all__ = [
@@ -107,7 +107,7 @@ class ToolBudget:
     def refusal(self, name: str) -> str | None:
         """The observation refusing a call to ``name`` now, or ``None`` when it may run."""
         if name not in TOOLS or TOOLS[name].draws_image:
-            return refusal(self.max_renders) if self.renders >= self.max_renders else None
+            return self.image_refusal()
         if self.tool_calls >= self.max_tool_calls:
             return (
                 f"Refused: the budget of {self.max_tool_calls} geometry tool call"
@@ -115,8 +115,13 @@ class ToolBudget:
             )
         return None
 
+    def image_refusal(self) -> str | None:
+        """The observation refusing one more image (a render, a map, a cell's ``show``) now,
+        or ``None`` when K allows it."""
+        return refusal(self.max_renders) if self.renders >= self.max_renders else None
+
     def spend(self, name: str) -> None:
-        """Count a successful call to ``name``."""
+        """Count a successful call to ``name`` (an image tool's spends K)."""
         if TOOLS[name].draws_image:
             self.renders += 1
         else:
@@ -342,8 +347,6 @@ class ToolSet:
         except InvalidInputError as exc:
             # The geometry has no answer there (background, an unknown point): the model's.
             return CallOutcome(name, "failed", f"Error: {exc}", failure=exc)
-        except KernelError as exc:  # run_python's sandbox did not start: said, not a crash
-            return CallOutcome(name, "failed", f"Error: {exc}")
         seconds = time.perf_counter() - started
         if budget is not None:
             budget.spend(name)
@@ -397,10 +400,10 @@ class _CellHost:
     def _show(self, image: np.ndarray, caption: str) -> str | None:
         session, budget = self._session, self._session.budget
         if budget is not None:
-            refused = budget.refusal("render_view")
+            refused = budget.image_refusal()
             if refused is not None:
                 return refused
-            budget.spend("render_view")
+            budget.renders += 1  # a shown image spends K as a render does
         session.images += 1
         text = f"Render {session.images}: shown by run_python" + (f": {caption}" if caption else "")
         final = budget.max_renders if budget is not None else None

@@ -22,7 +22,7 @@ import numpy as np
 from think3d._io import atomic_write_bytes, atomic_write_text, safe_name
 from think3d._json import read_json
 from think3d.answers import offered_letters
-from think3d.bench.benchmarks import BENCHMARK_RECORDS, benchmark_record
+from think3d.bench.benchmarks import BENCHMARK_RECORDS, Benchmark, benchmark_record
 from think3d.bench.paper import compare
 from think3d.bench.results import ResultRow, read_results
 from think3d.bench.scoring import accuracy as percent
@@ -42,10 +42,13 @@ __all__ = [
     "write_report",
 ]
 
-COLUMNS = {
-    record.name: list(record.columns)
-    for record in sorted(BENCHMARK_RECORDS.values(), key=lambda record: record.table_order)
-}
+
+def _in_report_order() -> list[Benchmark]:
+    """The registered benchmarks in the order their tables stand in a report (the paper's)."""
+    return sorted(BENCHMARK_RECORDS.values(), key=lambda record: record.table_order)
+
+
+COLUMNS = {record.name: list(record.columns) for record in _in_report_order()}
 """The built-in benchmarks' report columns (each record's own), in the report's order."""
 
 
@@ -327,7 +330,7 @@ def write_report(
     sections: list[str] = []
     summary: dict[str, dict[str, Any]] = {"tables": {}, "tool_use": {}}
     # Only registered benchmarks get tables (their columns are fixed), in the paper's order.
-    for record in sorted(BENCHMARK_RECORDS.values(), key=lambda r: r.table_order):
+    for record in _in_report_order():
         benchmark = record.name
         table = build_table(runs, benchmark, settings)
         if not table.rows:

@@ -14,7 +14,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from think3d.agent.tools.base import Parameter, ToolContext, ToolError, ToolOutput
+from think3d.errors import InvalidInputError
 from think3d.limits import echo
+from think3d.sandbox import KernelError
 
 __all__ = ["MAX_CODE_CHARS", "RUN_PYTHON", "RunPythonArgs", "RunPythonTool", "cell_text"]
 
@@ -84,7 +86,10 @@ class RunPythonTool:
         host = context.code
         if host is None:
             raise RuntimeError("run_python runs in a tool session (ToolSet.call)")
-        result = host.run_cell(args.code)
+        try:
+            result = host.run_cell(args.code)
+        except KernelError as exc:  # the sandbox did not start: the model is told, as for a
+            raise InvalidInputError(str(exc)) from None  # geometry without an answer
         return ToolOutput(
             self.name,
             cell_text(result.output, result.value, result.error, result.cut, result.restarted),
