@@ -314,6 +314,10 @@ def _one_line(exc: MCPToolError) -> str:
     return str(cause) if cause is not None and str(cause) else str(exc)
 
 
+def _png_content(png: bytes) -> ImageContent:
+    return ImageContent(type="image", data=base64.b64encode(png).decode(), mime_type="image/png")
+
+
 def _error_result(message: str) -> CallToolResult:
     return CallToolResult(content=[TextContent(type="text", text=message)], is_error=True)
 
@@ -392,13 +396,18 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
         scene_id, scene = await run_tool(work)
         return summary(store.add(scene_id, scene), scene)
 
+    async def scene_of(scene_id: Any) -> Scene:
+        """The scene an agent tool's ``scene_id`` names (read in a worker)."""
+        if not isinstance(scene_id, str):
+            raise MCPToolError("Error: scene_id must be the text reconstruct or open_scene gave")
+        scene: Scene = await run_tool(lambda: store.get(scene_id))
+        return scene
+
     async def agent_tool(scene_id: Any, name: ToolName, arguments: dict[str, Any]) -> Any:
         """One call of an agent tool, on the agent's one path (ToolSet.call). The caption or
         sentence as text (after the image of render_view and top_down_map), a spatial tool's
         JSON object as the structured content."""
-        if not isinstance(scene_id, str):
-            raise MCPToolError("Error: scene_id must be the text reconstruct or open_scene gave")
-        scene = await run_tool(lambda: store.get(scene_id))
+        scene = await scene_of(scene_id)
         given = {key: value for key, value in arguments.items() if value is not None}
         session = store.session(scene_id, render_size)
 
@@ -410,8 +419,9 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
             output = outcome.output
             # PNG, not JPEG as for the agent: an MCP client may show or keep the image, and
             # the render's exact pixels (think3d render gives the same) are worth the bytes.
-            image = None if output is None or output.image is None else output.image
-            return outcome, None if image is None else encode_image(image, "png")
+            if output is None or output.image is None:
+                return outcome, None
+            return outcome, encode_image(output.image, "png")
 
         outcome, image = await store.run(work)
         if outcome.output is None:
@@ -425,8 +435,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
             text = f"{text} [{pose}; scene {scene_id[:12]}]"
         content: list[Any] = [TextContent(type="text", text=text)]
         if image is not None:
-            encoded = base64.b64encode(image).decode()
-            content.insert(0, ImageContent(type="image", data=encoded, mime_type="image/png"))
+            content.insert(0, _png_content(image))
         return CallToolResult(content=content, structured_content=outcome.output.data)
 
     for tool in SPATIAL_TOOLS.tools:
@@ -443,9 +452,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
     async def run_python(
         scene_id: Any = None, code: Any = None, kernel: Any = None
     ) -> CallToolResult:
-        if not isinstance(scene_id, str):
-            raise MCPToolError("Error: scene_id must be the text reconstruct or open_scene gave")
-        scene = await run_tool(lambda: store.get(scene_id))
+        scene = await scene_of(scene_id)
         kernel_id, entry = await run_tool(lambda: store.kernel(kernel, scene_id, scene))
 
         def work() -> tuple[Any, list[tuple[bytes, str]]]:
@@ -462,11 +469,7 @@ def build_mcp_server(store: SceneStore, render_size: int = RENDER_SIZE) -> MCPSe
             raise MCPToolError(outcome.text)
         content: list[Any] = [TextContent(type="text", text=outcome.text)]
         for png, caption in shown:
-            encoded = base64.b64encode(png).decode()
-            content += [
-                ImageContent(type="image", data=encoded, mime_type="image/png"),
-                TextContent(type="text", text=caption),
-            ]
+            content += [_png_content(png), TextContent(type="text", text=caption)]
         data = {"kernel": kernel_id, **(outcome.output.data or {})}
         return CallToolResult(content=content, structured_content=data)
 
