@@ -213,7 +213,7 @@ def test_an_http_body_over_the_sdks_limit_is_refused_as_it_passes(tmp_path):
     assert refused.value.code == 413
 
 
-def test_an_oversized_body_is_read_to_its_end_after_the_413():
+def test_an_oversized_body_is_read_to_its_end_before_the_413():
     """Closing a connection with the body half unread resets it, and the client sees a reset
     instead of the 413: the rest is read (and dropped) first, within a bound."""
     import asyncio
@@ -222,12 +222,16 @@ def test_an_oversized_body_is_read_to_its_end_after_the_413():
     chunks.append({"type": "http.request", "body": b"", "more_body": False})
     received, sent = [], []
 
+    events = []
+
     async def receive():
         received.append(1)
+        events.append("receive")
         return chunks[len(received) - 1]
 
     async def send(message):
         sent.append(message)
+        events.append("send")
 
     async def never(scope, receive, send):
         raise AssertionError("the app must not see an oversized body")
@@ -235,6 +239,7 @@ def test_an_oversized_body_is_read_to_its_end_after_the_413():
     guarded = whole_bodies(never, max_bytes=2500)
     asyncio.run(guarded({"type": "http", "method": "POST"}, receive, send))
     assert sent[0]["status"] == 413 and len(received) == len(chunks)
+    assert events.index("send") > len(chunks) - 1  # the whole body read before the answer
     received.clear()
     endless = whole_bodies(never, max_bytes=10)  # a body without end: read within the bound
 

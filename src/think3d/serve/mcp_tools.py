@@ -701,7 +701,10 @@ def whole_bodies(app: Any, max_bytes: int = DEFAULT_MAX_REQUEST_BODY_SIZE) -> An
     """An ASGI wrapper that reads each POST body whole before ``app`` sees it: a client that
     drops its connection mid-body is let go with a debug line (the SDK logged a traceback per
     such client), and a body over ``max_bytes`` (the SDK's own limit, 4 MiB: MCP calls name
-    files, they do not carry them) is answered 413 as soon as it passes it."""
+    files, they do not carry them) is answered 413 once it passes it. The rest of such a body
+    is read and dropped first (up to :data:`DRAINED_BODY_FACTOR` times the limit): the server
+    reads nothing after its response, and a connection closed with unread bytes is reset, so
+    the client would see a reset instead of the 413."""
     import logging
 
     logger = logging.getLogger(__name__)
@@ -720,8 +723,8 @@ def whole_bodies(app: Any, max_bytes: int = DEFAULT_MAX_REQUEST_BODY_SIZE) -> An
             chunk = message.get("body", b"")
             size += len(chunk)
             if size > max_bytes:
-                await _plain_response(send, 413, b"the body is too large")
                 await _drain(receive, message, DRAINED_BODY_FACTOR * max_bytes - size)
+                await _plain_response(send, 413, b"the body is too large")
                 return
             chunks.append(chunk)
             if not message.get("more_body", False):
@@ -742,8 +745,8 @@ def whole_bodies(app: Any, max_bytes: int = DEFAULT_MAX_REQUEST_BODY_SIZE) -> An
 
 
 DRAINED_BODY_FACTOR = 8
-"""How much of an oversized body is read after its 413 (times the limit); past it, the
-connection is closed as it stands."""
+"""How much of an oversized body is read before its 413 (times the limit); past it, the 413
+is sent at once and the connection closed as it stands."""
 
 
 async def _drain(receive: Any, message: dict[str, Any], budget: int) -> None:
